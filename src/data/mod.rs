@@ -1,0 +1,5 @@
+//! Training data: procedural shape classes (our ShapeNet), fractures and labelled sample sets.
+
+pub mod fracture;
+pub mod samples;
+pub mod shapes;
