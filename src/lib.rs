@@ -11,3 +11,5 @@
 
 pub mod data;
 pub mod geometry;
+pub mod model;
+pub mod train;

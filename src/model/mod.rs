@@ -1,0 +1,5 @@
+//! The networks: the complete-shape decoder f, the break decoder g, their presets, and the
+//! self-describing model file.
+
+pub mod decoder;
+pub mod file;
