@@ -1,1 +1,1205 @@
-//! (being written)
+//! Auto-decoder training of one object class (METHOD §3).
+//!
+//! Every training shape gets one z_C and one z_B, rows of embedding tables initialised
+//! N(0, (1/√dim)²) and held to norm ≤ 1 after every step (the reference's max-norm 1). Each step
+//! takes `shapes_per_batch` shapes and draws `points_per_shape` points of each in four equal
+//! segments, one per target C, F, R, B, each half inside and half outside its target (the loss
+//! reads each target on its own segment, see [`crate::model::loss::SegmentLabels`]). Adam
+//! (β 0.9/0.999, ε 1e-8 as in PyTorch) with lr 5e-4 for the networks and 1e-3 for the codes,
+//! both halved every `lr_halving_epochs` epochs.
+//!
+//! Determinism: all randomness (shape order, point draws, dropout) comes from ChaCha streams
+//! derived from `(seed, epoch)`, so a run is reproducible for a seed and thread count, and a run
+//! resumed from a checkpoint continues exactly as the uninterrupted run would (the checkpoint
+//! holds the model, the codes and both optimizers' states; see [`Checkpoint`]).
+//!
+//! Point draws: we do not call `SampleSet::draw_balanced`, which partitions the whole set on
+//! every call (O(n) per shape, target and step); [`BalancedSampler`] indexes each set once and
+//! draws by rejection, keeping explicit index lists only for rare sides, so memory stays at a
+//! fraction of the samples and a draw costs O(points drawn). Draws are with replacement, as in
+//! the reference's random-index sampling.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::data::samples::{
+    LABEL_BREAK, LABEL_COMPLETE, LABEL_FRACTURED, LABEL_RESTORATION, SampleSet,
+};
+use crate::model::decoder::{
+    DecoderError, LatentCodes, Latents, NamedTensor, ShapeDecoder, ShapeDecoderConfig,
+};
+use crate::model::file::{
+    LossSummary, ModelFileError, Reader, TrainingSummary, checked_body, crc32, read_tensor_table,
+    write_tensor_table,
+};
+use crate::model::loss::{SegmentLabels, code_regulariser_weight, scalar, training_loss};
+
+/// Adam's ε: PyTorch's default (burn's default is 1e-5, which would damp the small gradients of
+/// the codes).
+pub const ADAM_EPSILON: f32 = 1e-8;
+
+/// Largest norm of a training code (the reference embedding's `max_norm`).
+pub const CODE_MAX_NORM: f32 = 1.0;
+
+/// Why training could not run.
+#[derive(Debug, Error)]
+pub enum TrainError {
+    /// A training setting is out of range.
+    #[error("invalid training configuration: {0}")]
+    InvalidConfig(String),
+    /// The training shapes cannot be used.
+    #[error("invalid training data: {0}")]
+    InvalidData(String),
+    /// The model configuration is invalid or does not fit a checkpoint.
+    #[error(transparent)]
+    Model(#[from] DecoderError),
+    /// The loss became NaN or infinite.
+    #[error("training diverged at epoch {epoch}, step {step} (loss {loss})")]
+    Diverged {
+        /// 1-based epoch.
+        epoch: usize,
+        /// Step within the epoch.
+        step: usize,
+        /// The offending loss.
+        loss: f32,
+    },
+    /// A checkpoint could not be written or read.
+    #[error("checkpoint: {0}")]
+    Checkpoint(#[from] ModelFileError),
+    /// The thread pool could not be built.
+    #[error("cannot build a thread pool: {0}")]
+    ThreadPool(String),
+}
+
+/// Settings of a training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Epochs (passes over all training shapes); the reference trains 2001.
+    pub epochs: usize,
+    /// Shapes per step (38 in the reference).
+    pub shapes_per_batch: usize,
+    /// Points per shape and step, split into four target segments (16384 in the reference);
+    /// rounded down to a multiple of 4.
+    pub points_per_shape: usize,
+    /// Seed of every random draw.
+    pub seed: u64,
+    /// Rayon threads for the tensor kernels and the draws; 0 uses the current pool.
+    pub threads: usize,
+    /// Adam learning rate of the networks at epoch 1.
+    pub network_lr: f64,
+    /// Adam learning rate of the codes at epoch 1.
+    pub code_lr: f64,
+    /// Both rates halve every this many epochs (0: never).
+    pub lr_halving_epochs: usize,
+    /// Write a checkpoint every this many epochs (0: never).
+    pub checkpoint_every: usize,
+    /// Where checkpoints go (required when `checkpoint_every > 0`); the previous one is
+    /// replaced atomically.
+    pub checkpoint_path: Option<PathBuf>,
+    /// Call the validation hook every this many epochs and after the last (0: never).
+    pub validate_every: usize,
+}
+
+impl Default for TrainConfig {
+    /// The reference settings (METHOD §3), GPU scale.
+    fn default() -> Self {
+        Self {
+            epochs: 2001,
+            shapes_per_batch: 38,
+            points_per_shape: 16_384,
+            seed: 0,
+            threads: 0,
+            network_lr: 5e-4,
+            code_lr: 1e-3,
+            lr_halving_epochs: 500,
+            checkpoint_every: 0,
+            checkpoint_path: None,
+            validate_every: 0,
+        }
+    }
+}
+
+impl TrainConfig {
+    fn validate(&self) -> Result<(), TrainError> {
+        let invalid = |m: &str| Err(TrainError::InvalidConfig(m.to_string()));
+        if self.epochs == 0 || self.shapes_per_batch == 0 {
+            return invalid("epochs and shapes_per_batch must be at least 1");
+        }
+        if self.points_per_shape < 4 {
+            return invalid("points_per_shape must be at least 4");
+        }
+        if !(self.network_lr > 0.0 && self.code_lr > 0.0) {
+            return invalid("learning rates must be positive");
+        }
+        if self.checkpoint_every > 0 && self.checkpoint_path.is_none() {
+            return invalid("checkpoint_every needs a checkpoint_path");
+        }
+        Ok(())
+    }
+
+    /// Learning-rate factor at a 1-based epoch: `0.5^⌊(epoch − 1) / lr_halving_epochs⌋`.
+    pub fn lr_factor(&self, epoch: usize) -> f64 {
+        if self.lr_halving_epochs == 0 {
+            return 1.0;
+        }
+        let halvings = (epoch.saturating_sub(1) / self.lr_halving_epochs).min(1000);
+        0.5f64.powi(halvings as i32)
+    }
+}
+
+/// Where a training run is, reported after every step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainProgress {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Total epochs.
+    pub epochs: usize,
+    /// 1-based step within the epoch.
+    pub step: usize,
+    /// Steps per epoch.
+    pub steps_per_epoch: usize,
+    /// The step's total loss.
+    pub loss: f32,
+}
+
+/// A validation callback: given the current networks (no autodiff, dropout off) and the 1-based
+/// epoch, returns a score, lower is better (e.g. the mean Chamfer distance after fitting
+/// validation shapes). The best-scoring networks are kept.
+pub type ValidationHook<'a> = &'a mut (dyn FnMut(&ShapeDecoder, usize) -> f64 + Send);
+
+/// Callbacks of a training run; all optional.
+#[derive(Default)]
+pub struct TrainHooks<'a> {
+    /// Called after every step.
+    pub progress: Option<&'a mut (dyn FnMut(&TrainProgress) + Send)>,
+    /// Checked before every step; when set, training stops and returns what it has.
+    pub cancel: Option<&'a AtomicBool>,
+    /// See [`ValidationHook`]; runs every `validate_every` epochs and after the last.
+    pub validate: Option<ValidationHook<'a>>,
+}
+
+/// The result of a training run.
+#[derive(Debug)]
+pub struct TrainOutcome {
+    /// The networks to keep: the best by validation if a validation ran, else the last; on the
+    /// plain (non-autodiff) device, ready for [`crate::model::file::ModelFile::new`].
+    pub decoder: ShapeDecoder,
+    /// The training shapes' codes at the end.
+    pub latents: Vec<Latents>,
+    /// For the model file header.
+    pub summary: TrainingSummary,
+    /// True when the cancel flag stopped the run early.
+    pub cancelled: bool,
+}
+
+/// Trains a new model of architecture `model` on `shapes` (one per fractured training instance).
+pub fn train(
+    shapes: &[SampleSet],
+    model: &ShapeDecoderConfig,
+    config: &TrainConfig,
+    device: &Device,
+    hooks: TrainHooks,
+) -> Result<TrainOutcome, TrainError> {
+    config.validate()?;
+    model.validate()?;
+    let samplers = index_shapes(shapes)?;
+    with_threads(config.threads, || {
+        let state = TrainState::fresh(model, shapes.len(), config, device)?;
+        run(state, shapes, &samplers, config, hooks)
+    })
+}
+
+/// Continues the run saved in the checkpoint at `path` with the same shapes; `config.epochs` may
+/// be raised to train longer. The model configuration comes from the checkpoint.
+pub fn resume(
+    path: &Path,
+    shapes: &[SampleSet],
+    config: &TrainConfig,
+    device: &Device,
+    hooks: TrainHooks,
+) -> Result<TrainOutcome, TrainError> {
+    config.validate()?;
+    let samplers = index_shapes(shapes)?;
+    let checkpoint = Checkpoint::read(path)?;
+    with_threads(config.threads, || {
+        let state = checkpoint.into_state(shapes.len(), config, device)?;
+        run(state, shapes, &samplers, config, hooks)
+    })
+}
+
+fn with_threads<T: Send>(
+    threads: usize,
+    body: impl FnOnce() -> Result<T, TrainError> + Send,
+) -> Result<T, TrainError> {
+    if threads == 0 {
+        return body();
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| TrainError::ThreadPool(e.to_string()))?
+        .install(body)
+}
+
+fn adam() -> ModuleOptimizer {
+    AdamConfig::new().with_epsilon(ADAM_EPSILON).init()
+}
+
+/// Everything a run carries from step to step (and into a checkpoint).
+struct TrainState {
+    decoder: ShapeDecoder,
+    codes: LatentCodes,
+    network_optimizer: ModuleOptimizer,
+    code_optimizer: ModuleOptimizer,
+    /// Epochs completed.
+    epochs_done: usize,
+    best: Option<Best>,
+    last_losses: LossSummary,
+}
+
+struct Best {
+    score: f64,
+    epoch: usize,
+    decoder: ShapeDecoder,
+}
+
+impl TrainState {
+    fn fresh(
+        model: &ShapeDecoderConfig,
+        shape_count: usize,
+        config: &TrainConfig,
+        device: &Device,
+    ) -> Result<Self, TrainError> {
+        let train_device = device.clone().autodiff();
+        let mut rng = stream_rng(config.seed, u64::MAX);
+        let decoder = model.init(&train_device, &mut rng)?;
+        // N(0, 1/√dim) per the reference, i.e. a standard deviation of 1/√dim per table.
+        let complete_std = 1.0 / (model.complete.latent_dim as f32).sqrt();
+        let break_std = 1.0 / (model.break_latent_dim().max(1) as f32).sqrt();
+        let complete_values = model.complete.latent_dim * shape_count;
+        let mut drawn = 0usize;
+        let complete_normal = normal(complete_std)?;
+        let break_normal = normal(break_std)?;
+        let codes = LatentCodes::init(
+            model,
+            shape_count,
+            || {
+                drawn += 1;
+                if drawn <= complete_values {
+                    complete_normal.sample(&mut rng)
+                } else {
+                    break_normal.sample(&mut rng)
+                }
+            },
+            &train_device,
+        )
+        .clamp_norms(CODE_MAX_NORM);
+        Ok(Self {
+            decoder,
+            codes,
+            network_optimizer: adam(),
+            code_optimizer: adam(),
+            epochs_done: 0,
+            best: None,
+            last_losses: LossSummary::default(),
+        })
+    }
+}
+
+fn normal(std: f32) -> Result<Normal<f32>, TrainError> {
+    Normal::new(0.0, std).map_err(|e| TrainError::InvalidConfig(e.to_string()))
+}
+
+/// The generator of one purpose within a run: stream `stream` of the seed.
+fn stream_rng(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}
+
+fn run(
+    mut state: TrainState,
+    shapes: &[SampleSet],
+    samplers: &[BalancedSampler],
+    config: &TrainConfig,
+    mut hooks: TrainHooks,
+) -> Result<TrainOutcome, TrainError> {
+    let started = Instant::now();
+    let model = state.decoder.config();
+    let with_break = model.break_.is_some();
+    let plain = state.decoder.device().without_autodiff();
+    let segment = config.points_per_shape / 4;
+    let points = if with_break { 4 * segment } else { segment };
+    let steps_per_epoch = shapes.len().div_ceil(config.shapes_per_batch);
+    let mut cancelled = false;
+
+    'epochs: for epoch in state.epochs_done + 1..=config.epochs {
+        let mut rng = stream_rng(config.seed, epoch as u64);
+        let mut order: Vec<usize> = (0..shapes.len()).collect();
+        shuffle(&mut order, &mut rng);
+        let lr = config.lr_factor(epoch);
+        let code_weight = code_regulariser_weight(epoch);
+        let mut sums = [0.0f64; 6];
+        let mut steps = 0usize;
+        for (step, batch) in order.chunks(config.shapes_per_batch).enumerate() {
+            if hooks.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                cancelled = true;
+                break 'epochs;
+            }
+            let drawn = draw_batch(samplers, batch, segment, with_break, &mut rng);
+            let xyz = Tensor::<3>::from_data(
+                TensorData::new(drawn.xyz, [batch.len(), points, 3]),
+                &plain,
+            );
+            let labels = drawn.labels.into_tensors(batch.len(), segment, &plain);
+            let (zc, zb) = state.codes.select(batch);
+            let logits = state
+                .decoder
+                .forward_train(zc.clone(), zb.clone(), xyz, &mut rng);
+            let loss = training_loss(&logits, &labels, zc, zb, code_weight);
+            let terms = [
+                scalar(&loss.total),
+                scalar(&loss.complete),
+                scalar(&loss.break_),
+                scalar(&loss.fractured),
+                scalar(&loss.restoration),
+                scalar(&loss.code),
+            ];
+            if !terms[0].is_finite() {
+                return Err(TrainError::Diverged {
+                    epoch,
+                    step: step + 1,
+                    loss: terms[0],
+                });
+            }
+            let mut grads = loss.total.backward();
+            let network_grads = GradientsParams::from_module(&mut grads, &state.decoder);
+            let code_grads = GradientsParams::from_module(&mut grads, &state.codes);
+            state.decoder =
+                state
+                    .network_optimizer
+                    .step(config.network_lr * lr, state.decoder, network_grads);
+            state.codes = state
+                .code_optimizer
+                .step(config.code_lr * lr, state.codes, code_grads)
+                .clamp_norms(CODE_MAX_NORM);
+            for (sum, term) in sums.iter_mut().zip(terms) {
+                *sum += f64::from(term);
+            }
+            steps += 1;
+            if let Some(progress) = hooks.progress.as_mut() {
+                progress(&TrainProgress {
+                    epoch,
+                    epochs: config.epochs,
+                    step: step + 1,
+                    steps_per_epoch,
+                    loss: terms[0],
+                });
+            }
+        }
+        let mean = |i: usize| (sums[i] / steps.max(1) as f64) as f32;
+        state.last_losses = LossSummary {
+            total: mean(0),
+            complete: mean(1),
+            break_: mean(2),
+            fractured: mean(3),
+            restoration: mean(4),
+            code: mean(5),
+        };
+        state.epochs_done = epoch;
+        let validation_due = config.validate_every > 0
+            && (epoch % config.validate_every == 0 || epoch == config.epochs);
+        if validation_due && let Some(validate) = hooks.validate.as_mut() {
+            let snapshot = state.decoder.valid();
+            let score = validate(&snapshot, epoch);
+            let better = state.best.as_ref().is_none_or(|best| score < best.score);
+            if score.is_finite() && better {
+                state.best = Some(Best {
+                    score,
+                    epoch,
+                    decoder: snapshot,
+                });
+            }
+        }
+        if config.checkpoint_every > 0
+            && epoch % config.checkpoint_every == 0
+            && let Some(path) = &config.checkpoint_path
+        {
+            Checkpoint::from_state(&state, config)?.write(path)?;
+        }
+    }
+
+    let latents = state.codes.to_latents();
+    let (decoder, kept_epoch, validation_cd) = match state.best {
+        Some(best) => (best.decoder, best.epoch, Some(best.score)),
+        None => (state.decoder.valid(), state.epochs_done, None),
+    };
+    Ok(TrainOutcome {
+        decoder,
+        latents,
+        summary: TrainingSummary {
+            epochs: state.epochs_done,
+            seconds: started.elapsed().as_secs_f64(),
+            shapes: shapes.len(),
+            final_losses: state.last_losses,
+            validation_cd,
+            kept_epoch,
+            seed: config.seed,
+        },
+        cancelled,
+    })
+}
+
+/// Fisher–Yates with the run's generator (rand's `shuffle` would do, but spelling it out keeps
+/// the order independent of rand's implementation across versions).
+fn shuffle(order: &mut [usize], rng: &mut ChaCha8Rng) {
+    for i in (1..order.len()).rev() {
+        let j = rng.random_range(0..=i);
+        order.swap(i, j);
+    }
+}
+
+/// The targets in segment order, with their label bits.
+const TARGETS: [u8; 4] = [
+    LABEL_COMPLETE,
+    LABEL_FRACTURED,
+    LABEL_RESTORATION,
+    LABEL_BREAK,
+];
+
+/// A side of a target (inside or outside) holding fewer than 1/RARE_SIDE of a set's points keeps
+/// an explicit index list; other sides are drawn by rejection (at most RARE_SIDE tries per point
+/// on average).
+const RARE_SIDE: usize = 8;
+
+/// Balanced draws from one sample set, indexed once.
+pub struct BalancedSampler {
+    labels: Vec<u8>,
+    points: Vec<[f32; 3]>,
+    /// Per target (segment order): inside count, and index lists of rare sides.
+    sides: [SideIndex; 4],
+}
+
+struct SideIndex {
+    bit: u8,
+    inside: usize,
+    rare_inside: Option<Vec<u32>>,
+    rare_outside: Option<Vec<u32>>,
+}
+
+impl BalancedSampler {
+    /// Indexes a sample set (which must be non-empty with one label per point).
+    pub fn new(set: &SampleSet) -> Result<Self, TrainError> {
+        if set.points.is_empty() || set.points.len() != set.labels.len() {
+            return Err(TrainError::InvalidData(format!(
+                "{} points with {} labels",
+                set.points.len(),
+                set.labels.len()
+            )));
+        }
+        if u32::try_from(set.points.len()).is_err() {
+            return Err(TrainError::InvalidData(
+                "more than 2³² points in a set".into(),
+            ));
+        }
+        if set.points.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
+            return Err(TrainError::InvalidData("a point is not finite".into()));
+        }
+        let n = set.points.len();
+        let sides = TARGETS.map(|bit| {
+            let inside = set.labels.iter().filter(|&&l| l & bit != 0).count();
+            let list = |want_inside: bool| -> Vec<u32> {
+                (0..n as u32)
+                    .filter(|&i| (set.labels[i as usize] & bit != 0) == want_inside)
+                    .collect()
+            };
+            SideIndex {
+                bit,
+                inside,
+                rare_inside: (inside * RARE_SIDE < n).then(|| list(true)),
+                rare_outside: ((n - inside) * RARE_SIDE < n).then(|| list(false)),
+            }
+        });
+        Ok(Self {
+            labels: set.labels.clone(),
+            points: set.points.clone(),
+            sides,
+        })
+    }
+
+    /// `count` indices for segment `target` (0 C, 1 F, 2 R, 3 B): `count / 2` inside, the rest
+    /// outside; all from one side when the other is empty.
+    pub fn draw(&self, target: usize, count: usize, rng: &mut ChaCha8Rng, out: &mut Vec<u32>) {
+        let side = &self.sides[target];
+        let n = self.labels.len();
+        let (inside, outside) = match (side.inside, n - side.inside) {
+            (0, _) => (0, count),
+            (_, 0) => (count, 0),
+            _ => (count / 2, count - count / 2),
+        };
+        for (want_inside, wanted, list) in [
+            (true, inside, &side.rare_inside),
+            (false, outside, &side.rare_outside),
+        ] {
+            for _ in 0..wanted {
+                let index = match list {
+                    Some(list) => list[rng.random_range(0..list.len())],
+                    None => loop {
+                        let candidate = rng.random_range(0..n as u32);
+                        if (self.labels[candidate as usize] & side.bit != 0) == want_inside {
+                            break candidate;
+                        }
+                    },
+                };
+                out.push(index);
+            }
+        }
+    }
+}
+
+fn index_shapes(shapes: &[SampleSet]) -> Result<Vec<BalancedSampler>, TrainError> {
+    if shapes.is_empty() {
+        return Err(TrainError::InvalidData("no training shapes".into()));
+    }
+    use rayon::prelude::*;
+    shapes
+        .par_iter()
+        .enumerate()
+        .map(|(i, set)| {
+            BalancedSampler::new(set)
+                .map_err(|e| TrainError::InvalidData(format!("shape {i}: {e}")))
+        })
+        .collect()
+}
+
+struct DrawnBatch {
+    xyz: Vec<f32>,
+    labels: HostLabels,
+}
+
+/// Per-target labels of the drawn segments, `[S, segment]` row-major each.
+struct HostLabels {
+    targets: [Vec<f32>; 4],
+    with_break: bool,
+}
+
+impl HostLabels {
+    fn into_tensors(self, shapes: usize, segment: usize, device: &Device) -> SegmentLabels {
+        let [c, f, r, b] = self.targets;
+        let tensor =
+            |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [shapes, segment]), device);
+        let optional = |v: Vec<f32>| self.with_break.then(|| tensor(v));
+        SegmentLabels {
+            segment,
+            complete: tensor(c),
+            fractured: optional(f),
+            restoration: optional(r),
+            break_: optional(b),
+        }
+    }
+}
+
+fn draw_batch(
+    samplers: &[BalancedSampler],
+    batch: &[usize],
+    segment: usize,
+    with_break: bool,
+    rng: &mut ChaCha8Rng,
+) -> DrawnBatch {
+    let segments = if with_break { 4 } else { 1 };
+    let mut xyz = Vec::with_capacity(batch.len() * segments * segment * 3);
+    let mut targets: [Vec<f32>; 4] = Default::default();
+    let mut indices = Vec::with_capacity(segment);
+    for &shape in batch {
+        let sampler = &samplers[shape];
+        for (target, labels) in targets.iter_mut().enumerate().take(segments) {
+            indices.clear();
+            sampler.draw(target, segment, rng, &mut indices);
+            let bit = TARGETS[target];
+            for &i in &indices {
+                xyz.extend_from_slice(&sampler.points[i as usize]);
+                labels.push(f32::from(u8::from(sampler.labels[i as usize] & bit != 0)));
+            }
+        }
+    }
+    DrawnBatch {
+        xyz,
+        labels: HostLabels {
+            targets,
+            with_break,
+        },
+    }
+}
+
+/// Magic of checkpoint files.
+const CHECKPOINT_MAGIC: [u8; 8] = *b"SHAPECKP";
+
+/// Checkpoint format version.
+const CHECKPOINT_VERSION: u32 = 1;
+
+/// Largest accepted checkpoint JSON header.
+const MAX_CHECKPOINT_HEADER: u32 = 1 << 24;
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct CheckpointHeader {
+    model: ShapeDecoderConfig,
+    epochs_done: usize,
+    shapes: usize,
+    seed: u64,
+    decoder_ids: Vec<u64>,
+    code_ids: [u64; 2],
+    best_score: Option<f64>,
+    best_epoch: usize,
+    last_losses: LossSummary,
+}
+
+/// A resumable training state on disk: the networks, the codes, both Adam states (burn's
+/// burnpack records, keyed by the parameter ids the header lists), the epoch and the best
+/// validated networks. Same framing as the model file (magic `SHAPECKP`, version, JSON header,
+/// tensor tables, then the two optimizer records length-prefixed, CRC-32).
+pub struct Checkpoint {
+    header: CheckpointHeader,
+    decoder: Vec<NamedTensor>,
+    codes: Vec<Latents>,
+    best: Option<Vec<NamedTensor>>,
+    network_optimizer: Vec<u8>,
+    code_optimizer: Vec<u8>,
+}
+
+impl Checkpoint {
+    fn from_state(state: &TrainState, config: &TrainConfig) -> Result<Self, TrainError> {
+        let record = |optimizer: &ModuleOptimizer| -> Result<Vec<u8>, TrainError> {
+            optimizer
+                .into_bytes()
+                .map(|bytes| bytes.to_vec())
+                .map_err(|e| TrainError::Checkpoint(ModelFileError::Format(format!("{e:?}"))))
+        };
+        Ok(Self {
+            header: CheckpointHeader {
+                model: state.decoder.config(),
+                epochs_done: state.epochs_done,
+                shapes: state.codes.rows(),
+                seed: config.seed,
+                decoder_ids: state.decoder.param_ids(),
+                code_ids: state.codes.param_ids(),
+                best_score: state.best.as_ref().map(|b| b.score),
+                best_epoch: state.best.as_ref().map_or(0, |b| b.epoch),
+                last_losses: state.last_losses,
+            },
+            decoder: state.decoder.named_tensors(),
+            codes: state.codes.to_latents(),
+            best: state.best.as_ref().map(|b| b.decoder.named_tensors()),
+            network_optimizer: record(&state.network_optimizer)?,
+            code_optimizer: record(&state.code_optimizer)?,
+        })
+    }
+
+    /// Epochs the saved run had completed.
+    pub fn epochs_done(&self) -> usize {
+        self.header.epochs_done
+    }
+
+    /// The saved run's model configuration.
+    pub fn model(&self) -> &ShapeDecoderConfig {
+        &self.header.model
+    }
+
+    fn to_bytes(&self) -> Result<Vec<u8>, TrainError> {
+        let format = |e: String| TrainError::Checkpoint(ModelFileError::Format(e));
+        let header = serde_json::to_vec(&self.header).map_err(|e| format(e.to_string()))?;
+        let mut out = Vec::new();
+        out.extend_from_slice(&CHECKPOINT_MAGIC);
+        out.extend_from_slice(&CHECKPOINT_VERSION.to_le_bytes());
+        push_length(&mut out, header.len())?;
+        out.extend_from_slice(&header);
+        write_tensor_table(&self.decoder, &mut out)?;
+        write_tensor_table(&codes_to_tensors(&self.codes), &mut out)?;
+        out.push(u8::from(self.best.is_some()));
+        if let Some(best) = &self.best {
+            write_tensor_table(best, &mut out)?;
+        }
+        for record in [&self.network_optimizer, &self.code_optimizer] {
+            push_length(&mut out, record.len())?;
+            out.extend_from_slice(record);
+        }
+        let checksum = crc32(&out);
+        out.extend_from_slice(&checksum.to_le_bytes());
+        Ok(out)
+    }
+
+    /// Writes atomically (a temporary file renamed over `path`).
+    pub fn write(&self, path: &Path) -> Result<(), TrainError> {
+        let bytes = self.to_bytes()?;
+        let temporary = path.with_extension("tmp");
+        std::fs::write(&temporary, bytes).map_err(ModelFileError::Io)?;
+        std::fs::rename(&temporary, path).map_err(ModelFileError::Io)?;
+        Ok(())
+    }
+
+    /// Reads and checks a checkpoint file.
+    pub fn read(path: &Path) -> Result<Self, TrainError> {
+        let bytes = std::fs::read(path).map_err(ModelFileError::Io)?;
+        Self::from_bytes(&bytes)
+    }
+
+    fn from_bytes(bytes: &[u8]) -> Result<Self, TrainError> {
+        let format = |e: String| TrainError::Checkpoint(ModelFileError::Format(e));
+        let body = checked_body(bytes, &CHECKPOINT_MAGIC, CHECKPOINT_VERSION)?;
+        let mut reader = Reader::new(body);
+        let header_length = reader.u32("checkpoint header length")?;
+        if header_length > MAX_CHECKPOINT_HEADER {
+            return Err(format("implausible checkpoint header length".into()));
+        }
+        let header: CheckpointHeader =
+            serde_json::from_slice(reader.take(header_length as usize, "checkpoint header")?)
+                .map_err(|e| format(e.to_string()))?;
+        let decoder = read_tensor_table(&mut reader)?;
+        let codes = tensors_to_codes(&read_tensor_table(&mut reader)?, &header)?;
+        let best = match reader.u8("best flag")? {
+            0 => None,
+            1 => Some(read_tensor_table(&mut reader)?),
+            _ => return Err(format("bad best flag".into())),
+        };
+        let mut record = || -> Result<Vec<u8>, TrainError> {
+            let length = reader.u32("optimizer record length")? as usize;
+            Ok(reader.take(length, "optimizer record")?.to_vec())
+        };
+        let network_optimizer = record()?;
+        let code_optimizer = record()?;
+        if reader.remaining() != 0 {
+            return Err(format("trailing bytes in checkpoint".into()));
+        }
+        Ok(Self {
+            header,
+            decoder,
+            codes,
+            best,
+            network_optimizer,
+            code_optimizer,
+        })
+    }
+
+    fn into_state(
+        self,
+        shape_count: usize,
+        config: &TrainConfig,
+        device: &Device,
+    ) -> Result<TrainState, TrainError> {
+        let header = &self.header;
+        if header.shapes != shape_count {
+            return Err(TrainError::InvalidData(format!(
+                "the checkpoint has codes for {} shapes, {shape_count} given",
+                header.shapes
+            )));
+        }
+        if header.seed != config.seed {
+            return Err(TrainError::InvalidConfig(format!(
+                "the checkpoint was trained with seed {}, the config says {}",
+                header.seed, config.seed
+            )));
+        }
+        let train_device = device.clone().autodiff();
+        let decoder = ShapeDecoder::from_named_tensors(
+            &header.model,
+            &self.decoder,
+            Some(&header.decoder_ids),
+            &train_device,
+        )?;
+        let codes = LatentCodes::from_rows(&self.codes, Some(header.code_ids), &train_device);
+        let best = match &self.best {
+            Some(tensors) => Some(Best {
+                score: header.best_score.unwrap_or(f64::INFINITY),
+                epoch: header.best_epoch,
+                decoder: ShapeDecoder::from_named_tensors(
+                    &header.model,
+                    tensors,
+                    None,
+                    &device.clone().without_autodiff(),
+                )?,
+            }),
+            None => None,
+        };
+        let load = |bytes: Vec<u8>| {
+            adam()
+                .from_bytes(Bytes::from_bytes_vec(bytes))
+                .map_err(|e| TrainError::Checkpoint(ModelFileError::Format(format!("{e:?}"))))
+        };
+        Ok(TrainState {
+            decoder,
+            codes,
+            network_optimizer: load(self.network_optimizer)?,
+            code_optimizer: load(self.code_optimizer)?,
+            epochs_done: header.epochs_done,
+            best,
+            last_losses: header.last_losses,
+        })
+    }
+}
+
+fn push_length(out: &mut Vec<u8>, length: usize) -> Result<(), TrainError> {
+    let length = u32::try_from(length).map_err(|_| {
+        TrainError::Checkpoint(ModelFileError::Format(
+            "checkpoint section too large".into(),
+        ))
+    })?;
+    out.extend_from_slice(&length.to_le_bytes());
+    Ok(())
+}
+
+fn codes_to_tensors(codes: &[Latents]) -> Vec<NamedTensor> {
+    let rows = codes.len();
+    let table = |name: &str, pick: &dyn Fn(&Latents) -> &Vec<f32>| {
+        let dim = codes.first().map_or(0, |c| pick(c).len());
+        NamedTensor {
+            name: name.to_string(),
+            shape: vec![rows, dim],
+            values: codes.iter().flat_map(|c| pick(c).iter().copied()).collect(),
+        }
+    };
+    vec![
+        table("codes.complete", &|c| &c.complete),
+        table("codes.break", &|c| &c.break_),
+    ]
+}
+
+fn tensors_to_codes(
+    tensors: &[NamedTensor],
+    header: &CheckpointHeader,
+) -> Result<Vec<Latents>, TrainError> {
+    let bad = || {
+        TrainError::Checkpoint(ModelFileError::Incompatible(
+            "the code tables do not match the model".into(),
+        ))
+    };
+    let [complete, break_] = tensors else {
+        return Err(bad());
+    };
+    let rows = header.shapes;
+    let dims = [
+        header.model.complete.latent_dim,
+        header.model.break_latent_dim(),
+    ];
+    for (table, dim) in [complete, break_].into_iter().zip(dims) {
+        if table.shape != [rows, dim] || table.values.len() != rows * dim {
+            return Err(bad());
+        }
+    }
+    Ok((0..rows)
+        .map(|row| Latents {
+            complete: complete.values[row * dims[0]..(row + 1) * dims[0]].to_vec(),
+            break_: break_.values[row * dims[1]..(row + 1) * dims[1]].to_vec(),
+        })
+        .collect())
+}
+
+/// Synthetic training data and a small trained model shared by the tests of `train` and
+/// `restore`.
+#[cfg(test)]
+pub(crate) mod test_support {
+    use super::*;
+    use std::sync::OnceLock;
+
+    /// A sphere of `radius` at the origin broken by the plane x = `cut`: B is x < cut.
+    pub(crate) fn sphere_samples(radius: f32, cut: f32, count: usize, seed: u64) -> SampleSet {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut set = SampleSet::default();
+        for i in 0..count {
+            let p = if i % 2 == 0 {
+                [
+                    rng.random_range(-0.55..0.55),
+                    rng.random_range(-0.55..0.55),
+                    rng.random_range(-0.55..0.55),
+                ]
+            } else {
+                // Near the sphere's surface.
+                let direction = glam::Vec3::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                )
+                .normalize_or(glam::Vec3::X);
+                (direction * (radius + rng.random_range(-0.05..0.05))).to_array()
+            };
+            let inside_c = glam::Vec3::from(p).length() < radius;
+            let inside_b = p[0] < cut;
+            let mut label = 0;
+            if inside_c {
+                label |= LABEL_COMPLETE;
+            }
+            if inside_b {
+                label |= LABEL_BREAK;
+            }
+            if inside_c && inside_b {
+                label |= LABEL_FRACTURED;
+            }
+            if inside_c && !inside_b {
+                label |= LABEL_RESTORATION;
+            }
+            set.points.push(p);
+            set.labels.push(label);
+        }
+        set
+    }
+
+    /// Four broken spheres of different radii and cuts.
+    pub(crate) fn sphere_shapes() -> Vec<SampleSet> {
+        [(0.2, 0.05), (0.3, 0.1), (0.4, 0.0), (0.35, 0.15)]
+            .iter()
+            .enumerate()
+            .map(|(i, &(r, cut))| sphere_samples(r, cut, 4000, i as u64))
+            .collect()
+    }
+
+    /// A fast configuration for the tiny model.
+    pub(crate) fn tiny_config(epochs: usize) -> TrainConfig {
+        TrainConfig {
+            epochs,
+            shapes_per_batch: 2,
+            points_per_shape: 256,
+            seed: 7,
+            threads: 2,
+            network_lr: 3e-3,
+            code_lr: 3e-3,
+            lr_halving_epochs: 0,
+            ..TrainConfig::default()
+        }
+    }
+
+    /// The tiny model trained on [`sphere_shapes`], trained once per test process.
+    pub(crate) fn trained_tiny() -> &'static (ShapeDecoder, Vec<Latents>) {
+        static TRAINED: OnceLock<(ShapeDecoder, Vec<Latents>)> = OnceLock::new();
+        TRAINED.get_or_init(|| {
+            let outcome = train(
+                &sphere_shapes(),
+                &ShapeDecoderConfig::tiny(),
+                &tiny_config(150),
+                &Device::flex(),
+                TrainHooks::default(),
+            )
+            .expect("training the tiny model");
+            (outcome.decoder, outcome.latents)
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_support::*;
+    use super::*;
+
+    #[test]
+    fn training_reduces_the_loss_and_is_deterministic() {
+        let shapes = sphere_shapes();
+        let run = || {
+            let mut losses = Vec::new();
+            let mut progress = |p: &TrainProgress| losses.push(p.loss);
+            let outcome = train(
+                &shapes,
+                &ShapeDecoderConfig::tiny(),
+                &tiny_config(150),
+                &Device::flex(),
+                TrainHooks {
+                    progress: Some(&mut progress),
+                    ..TrainHooks::default()
+                },
+            )
+            .unwrap();
+            (outcome, losses)
+        };
+        let (first, losses) = run();
+        assert_eq!(losses.len(), 300);
+        let start: f32 = losses[..10].iter().sum::<f32>() / 10.0;
+        let end: f32 = losses[losses.len() - 10..].iter().sum::<f32>() / 10.0;
+        assert!(end < 0.5 * start, "loss went from {start} to {end}");
+        assert!(!first.cancelled);
+        assert_eq!(first.summary.epochs, 150);
+        assert_eq!(first.latents.len(), 4);
+        assert!(
+            first
+                .latents
+                .iter()
+                .all(|l| l.complete.iter().map(|v| v * v).sum::<f32>() <= 1.0 + 1e-5)
+        );
+        let (second, _) = run();
+        assert_eq!(
+            first.decoder.named_tensors(),
+            second.decoder.named_tensors()
+        );
+        assert_eq!(first.latents, second.latents);
+    }
+
+    #[test]
+    fn balanced_draws_respect_the_segments() {
+        let set = sphere_samples(0.3, 0.1, 2000, 3);
+        let sampler = BalancedSampler::new(&set).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for (target, bit) in TARGETS.iter().enumerate() {
+            let mut drawn = Vec::new();
+            sampler.draw(target, 101, &mut rng, &mut drawn);
+            assert_eq!(drawn.len(), 101);
+            let inside = drawn
+                .iter()
+                .filter(|&&i| set.labels[i as usize] & bit != 0)
+                .count();
+            assert_eq!(inside, 50, "target {target}");
+        }
+        // A target that is empty in a set is drawn all outside.
+        let mut no_restoration = set.clone();
+        for label in &mut no_restoration.labels {
+            if *label & LABEL_RESTORATION != 0 {
+                *label = 0;
+            }
+        }
+        let sampler = BalancedSampler::new(&no_restoration).unwrap();
+        let mut drawn = Vec::new();
+        sampler.draw(2, 64, &mut rng, &mut drawn);
+        assert_eq!(drawn.len(), 64);
+        assert!(
+            drawn
+                .iter()
+                .all(|&i| no_restoration.labels[i as usize] & LABEL_RESTORATION == 0)
+        );
+        assert!(BalancedSampler::new(&SampleSet::default()).is_err());
+    }
+
+    #[test]
+    fn cancel_validation_and_bad_input() {
+        let shapes = sphere_shapes();
+        let cancel = AtomicBool::new(false);
+        let mut steps = 0;
+        let mut progress = |_: &TrainProgress| {
+            steps += 1;
+            if steps == 3 {
+                cancel.store(true, Ordering::Relaxed);
+            }
+        };
+        let mut scores = Vec::new();
+        let mut validate = |_: &ShapeDecoder, epoch: usize| {
+            scores.push(epoch);
+            // Epoch 1 scores best, so its networks are the ones kept.
+            epoch as f64
+        };
+        let outcome = train(
+            &shapes,
+            &ShapeDecoderConfig::tiny(),
+            &TrainConfig {
+                validate_every: 1,
+                ..tiny_config(10)
+            },
+            &Device::flex(),
+            TrainHooks {
+                progress: Some(&mut progress),
+                cancel: Some(&cancel),
+                validate: Some(&mut validate),
+            },
+        )
+        .unwrap();
+        assert!(outcome.cancelled);
+        assert_eq!(steps, 3);
+        assert_eq!(outcome.summary.epochs, 1);
+        assert_eq!(scores, vec![1]);
+        assert_eq!(outcome.summary.kept_epoch, 1);
+        assert_eq!(outcome.summary.validation_cd, Some(1.0));
+
+        let empty = train(
+            &[],
+            &ShapeDecoderConfig::tiny(),
+            &tiny_config(1),
+            &Device::flex(),
+            TrainHooks::default(),
+        );
+        assert!(matches!(empty, Err(TrainError::InvalidData(_))));
+        let mut broken = shapes[0].clone();
+        broken.labels.pop();
+        let mismatched = train(
+            &[broken],
+            &ShapeDecoderConfig::tiny(),
+            &tiny_config(1),
+            &Device::flex(),
+            TrainHooks::default(),
+        );
+        assert!(matches!(mismatched, Err(TrainError::InvalidData(_))));
+    }
+
+    #[test]
+    fn a_resumed_run_continues_exactly() {
+        let shapes = sphere_shapes();
+        let model = ShapeDecoderConfig::tiny();
+        let device = Device::flex();
+        let straight = train(
+            &shapes,
+            &model,
+            &tiny_config(4),
+            &device,
+            TrainHooks::default(),
+        )
+        .unwrap();
+        let path = std::env::temp_dir().join(format!("shapemend-ckpt-{}.ckpt", std::process::id()));
+        let interrupted = TrainConfig {
+            checkpoint_every: 2,
+            checkpoint_path: Some(path.clone()),
+            ..tiny_config(2)
+        };
+        train(
+            &shapes,
+            &model,
+            &interrupted,
+            &device,
+            TrainHooks::default(),
+        )
+        .unwrap();
+        assert_eq!(Checkpoint::read(&path).unwrap().epochs_done(), 2);
+        let resumed = resume(
+            &path,
+            &shapes,
+            &tiny_config(4),
+            &device,
+            TrainHooks::default(),
+        )
+        .unwrap();
+        let mut corrupt = std::fs::read(&path).unwrap();
+        let middle = corrupt.len() / 2;
+        corrupt[middle] ^= 1;
+        std::fs::write(&path, &corrupt).unwrap();
+        let refused = resume(
+            &path,
+            &shapes,
+            &tiny_config(4),
+            &device,
+            TrainHooks::default(),
+        );
+        std::fs::remove_file(&path).unwrap();
+        assert!(matches!(refused, Err(TrainError::Checkpoint(_))));
+        assert_eq!(resumed.summary.epochs, 4);
+        let a = straight.decoder.named_tensors();
+        let b = resumed.decoder.named_tensors();
+        for (a, b) in a.iter().zip(&b) {
+            for (x, y) in a.values.iter().zip(&b.values) {
+                assert!(
+                    (x - y).abs() <= 1e-6 * x.abs().max(1.0),
+                    "{}: {x} vs {y}",
+                    a.name
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn lr_halves_on_schedule() {
+        let config = TrainConfig::default();
+        assert_eq!(config.lr_factor(1), 1.0);
+        assert_eq!(config.lr_factor(500), 1.0);
+        assert_eq!(config.lr_factor(501), 0.5);
+        assert_eq!(config.lr_factor(2001), 0.0625);
+    }
+}

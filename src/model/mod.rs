@@ -3,3 +3,4 @@
 
 pub mod decoder;
 pub mod file;
+pub mod loss;

@@ -1,0 +1,5 @@
+//! Restoring one object: the optimisation cores (latent fit, test-time training).
+
+pub mod extract;
+pub mod fit;
+pub mod ttt;

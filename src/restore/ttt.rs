@@ -1,0 +1,250 @@
+//! Test-time training (METHOD §5): adapt a private copy of the networks, and the codes, to the
+//! one object being restored.
+//!
+//! Pseudo-labels are fixed once at the start from the latent fit: Ĉ = (o_C > 0.5) at the
+//! observed sample points (the reference extracts the o_C = 0.5 mesh and tests its inside; the
+//! threshold at the points is the same set without the meshing step), and R̂ = Ĉ ∧ ¬F. Then every
+//! weight and both codes are trained with dropout on against
+//! `BCE(ô_F, F) + α·BCE(ô_R, R̂) + 1e-10·(−log mean ô_R)`, by Adam with a linear warm-up to the
+//! peak rate over the first tenth of the steps and a cosine from 4e-3 down to 1e-3 after it.
+//! The model passed in never changes, so one loaded model can serve many jobs at once.
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use glam::Vec3;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::fit::{ADAM_EPSILON, Latents, ObservedSamples, OptimiseError, Part, draw_balanced};
+use crate::model::decoder::{DecoderError, LatentCodes, ShapeDecoder};
+use crate::model::loss::{scalar, ttt_loss};
+
+/// Settings of a test-time training; the defaults are the reference's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TttConfig {
+    /// Adam steps (3000).
+    pub steps: usize,
+    /// Observed points per step (16384, "one object per step"), half inside F.
+    pub points_per_step: usize,
+    /// Weight α of the pseudo-label term (0.1).
+    pub alpha: f32,
+    /// Learning rate reached at the end of the warm-up (5e-3).
+    pub peak_lr: f64,
+    /// Share of the steps spent warming up (0.1: 300 of 3000).
+    pub warmup_fraction: f64,
+    /// Rate at the start of the cosine (4e-3).
+    pub cosine_start_lr: f64,
+    /// Rate at the last step (1e-3).
+    pub final_lr: f64,
+    /// o_C above this counts as inside the predicted completion Ĉ (0.5).
+    pub complete_threshold: f32,
+    /// Seed of the draws and the dropout masks.
+    pub seed: u64,
+}
+
+impl Default for TttConfig {
+    fn default() -> Self {
+        Self {
+            steps: 3000,
+            points_per_step: 16_384,
+            alpha: 0.1,
+            peak_lr: 5e-3,
+            warmup_fraction: 0.1,
+            cosine_start_lr: 4e-3,
+            final_lr: 1e-3,
+            complete_threshold: 0.5,
+            seed: 0,
+        }
+    }
+}
+
+impl TttConfig {
+    /// Learning rate of 0-based `step`: linear from `peak_lr / warm-up` to `peak_lr` over the
+    /// warm-up, then a half cosine from `cosine_start_lr` to `final_lr` at the last step.
+    pub fn learning_rate(&self, step: usize) -> f64 {
+        let warmup = ((self.steps as f64 * self.warmup_fraction).round() as usize).min(self.steps);
+        if step < warmup {
+            return self.peak_lr * (step + 1) as f64 / warmup as f64;
+        }
+        let span = self.steps.saturating_sub(warmup + 1).max(1);
+        let t = ((step - warmup) as f64 / span as f64).min(1.0);
+        self.final_lr
+            + (self.cosine_start_lr - self.final_lr)
+                * 0.5
+                * (1.0 + (std::f64::consts::PI * t).cos())
+    }
+}
+
+/// Pseudo-restoration labels R̂ = (o_C > threshold) ∧ ¬F at the observed points.
+pub fn pseudo_restoration(
+    model: &ShapeDecoder,
+    latents: &Latents,
+    observed: &ObservedSamples,
+    threshold: f32,
+) -> Result<Vec<bool>, OptimiseError> {
+    let points: Vec<Vec3> = observed.points.iter().map(|&p| p.into()).collect();
+    let complete = model.occupancy(latents, &points, Part::Complete)?;
+    Ok(complete
+        .iter()
+        .zip(&observed.fractured)
+        .map(|(&c, &f)| c > threshold && !f)
+        .collect())
+}
+
+/// Trains a private copy of `model` and the codes `latents` on the observed object and returns
+/// both (the networks without autodiff, ready for extraction).
+///
+/// `progress(step, total, loss)` runs after every step; returning `false` cancels at once. A
+/// model without a break network cannot be test-time trained.
+pub fn test_time_train(
+    model: &ShapeDecoder,
+    latents: &Latents,
+    observed: &ObservedSamples,
+    config: &TttConfig,
+    progress: &mut dyn FnMut(usize, usize, f32) -> bool,
+) -> Result<(ShapeDecoder, Latents), OptimiseError> {
+    if model.break_.is_none() {
+        return Err(DecoderError::NoBreakNetwork(Part::Restoration).into());
+    }
+    if config.points_per_step < 2 || !(config.peak_lr.is_finite() && config.peak_lr > 0.0) {
+        return Err(OptimiseError::InvalidConfig(
+            "points_per_step must be at least 2 and peak_lr positive".into(),
+        ));
+    }
+    let (inside, outside) = observed.split()?;
+    latents.check(&model.config())?;
+    let pseudo = pseudo_restoration(model, latents, observed, config.complete_threshold)?;
+
+    let plain = model.device().without_autodiff();
+    let train_device = plain.clone().autodiff();
+    // `valid` then `train` gives trainable copies of the weights on the autodiff device; the
+    // caller's tensors are immutable, so its model is untouched by the updates below.
+    let mut decoder = model.valid().train();
+    let mut codes = LatentCodes::from_rows(std::slice::from_ref(latents), None, &train_device);
+    let mut network_optimizer = AdamConfig::new().with_epsilon(ADAM_EPSILON).init();
+    let mut code_optimizer = AdamConfig::new().with_epsilon(ADAM_EPSILON).init();
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    for step in 0..config.steps {
+        let (indices, xyz, fractured) = draw_balanced(
+            observed,
+            &inside,
+            &outside,
+            config.points_per_step,
+            &mut rng,
+            &plain,
+        );
+        let pseudo_labels: Vec<f32> = indices
+            .iter()
+            .map(|&i| f32::from(u8::from(pseudo[i as usize])))
+            .collect();
+        let pseudo_labels = burn::tensor::Tensor::<2>::from_data(
+            burn::tensor::TensorData::new(pseudo_labels, [1, indices.len()]),
+            &plain,
+        );
+        let (zc, zb) = codes.tensors();
+        let logits = decoder.forward_train(zc, zb, xyz, &mut rng);
+        let loss = ttt_loss(&logits, fractured, pseudo_labels, config.alpha)
+            .ok_or(DecoderError::NoBreakNetwork(Part::Restoration))?;
+        let value = scalar(&loss.total);
+        if !value.is_finite() {
+            return Err(OptimiseError::Diverged(step + 1));
+        }
+        let mut grads = loss.total.backward();
+        let network_grads = GradientsParams::from_module(&mut grads, &decoder);
+        let code_grads = GradientsParams::from_module(&mut grads, &codes);
+        let lr = config.learning_rate(step);
+        decoder = network_optimizer.step(lr, decoder, network_grads);
+        codes = code_optimizer.step(lr, codes, code_grads);
+        if !progress(step + 1, config.steps, value) {
+            return Err(OptimiseError::Cancelled);
+        }
+    }
+    let latents = codes
+        .to_latents()
+        .pop()
+        .ok_or_else(|| OptimiseError::InvalidConfig("no codes".into()))?;
+    Ok((decoder.valid(), latents))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::restore::fit::tests::{observed_sphere, quick_fit};
+    use crate::restore::fit::{fit_latents, fractured_bce};
+    use crate::train::test_support::trained_tiny;
+
+    fn quick_ttt() -> TttConfig {
+        TttConfig {
+            steps: 80,
+            points_per_step: 512,
+            seed: 4,
+            ..TttConfig::default()
+        }
+    }
+
+    #[test]
+    fn the_schedule_warms_up_then_follows_a_cosine() {
+        let config = TttConfig::default();
+        assert!((config.learning_rate(0) - 5e-3 / 300.0).abs() < 1e-12);
+        assert!((config.learning_rate(299) - 5e-3).abs() < 1e-12);
+        assert!((config.learning_rate(300) - 4e-3).abs() < 1e-12);
+        assert!((config.learning_rate(2999) - 1e-3).abs() < 1e-12);
+        let middle = config.learning_rate(300 + 1349);
+        assert!((middle - 2.5e-3).abs() < 1e-5, "{middle}");
+    }
+
+    #[test]
+    fn ttt_lowers_the_fractured_loss_and_leaves_the_model_alone() {
+        let (model, _) = trained_tiny();
+        let observed = observed_sphere();
+        let fitted = fit_latents(model, &observed, &quick_fit(), &mut |_, _, _| true).unwrap();
+        let before_weights = model.named_tensors();
+        let before = fractured_bce(model, &fitted, &observed).unwrap();
+        let (adapted, latents) =
+            test_time_train(model, &fitted, &observed, &quick_ttt(), &mut |_, _, _| true).unwrap();
+        let after = fractured_bce(&adapted, &latents, &observed).unwrap();
+        assert!(after < 0.9 * before, "BCE(F) {before} → {after}");
+        assert_eq!(model.named_tensors(), before_weights);
+        assert_ne!(adapted.named_tensors(), before_weights);
+    }
+
+    #[test]
+    fn ttt_cancels_within_one_step_and_needs_a_break_network() {
+        let (model, latents) = trained_tiny();
+        let observed = observed_sphere();
+        let mut calls = 0;
+        let result = test_time_train(
+            model,
+            &latents[0],
+            &observed,
+            &quick_ttt(),
+            &mut |_, _, _| {
+                calls += 1;
+                false
+            },
+        );
+        assert_eq!(result.err(), Some(OptimiseError::Cancelled));
+        assert_eq!(calls, 1);
+
+        let baseline = model
+            .config()
+            .without_break()
+            .init(&model.device(), &mut ChaCha8Rng::seed_from_u64(1))
+            .unwrap();
+        let only_c = Latents {
+            complete: latents[0].complete.clone(),
+            break_: Vec::new(),
+        };
+        assert!(matches!(
+            test_time_train(
+                &baseline,
+                &only_c,
+                &observed,
+                &quick_ttt(),
+                &mut |_, _, _| true
+            ),
+            Err(OptimiseError::Model(DecoderError::NoBreakNetwork(_)))
+        ));
+    }
+}
