@@ -1,1 +1,30 @@
-fn main() {}
+//! Generates include/shapemend.h from the C API in src/ffi with cbindgen, and gives the shared
+//! library its SONAME. The header is committed; CI regenerates it and fails when it differs.
+
+use std::path::PathBuf;
+
+fn main() {
+    println!("cargo:rerun-if-changed=src/ffi");
+    println!("cargo:rerun-if-changed=cbindgen.toml");
+    println!("cargo:rustc-cdylib-link-arg=-Wl,-soname,libshapemend.so.0");
+
+    let crate_dir = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("set by cargo"));
+    let config = match cbindgen::Config::from_file(crate_dir.join("cbindgen.toml")) {
+        Ok(config) => config,
+        Err(e) => {
+            println!("cargo:warning=cbindgen.toml: {e}");
+            return;
+        }
+    };
+    match cbindgen::Builder::new()
+        .with_crate(&crate_dir)
+        .with_config(config)
+        .generate()
+    {
+        // write_to_file leaves the file untouched when the content is unchanged.
+        Ok(bindings) => {
+            bindings.write_to_file(crate_dir.join("include/shapemend.h"));
+        }
+        Err(e) => println!("cargo:warning=cbindgen could not generate the header: {e}"),
+    }
+}
