@@ -12,4 +12,5 @@
 pub mod data;
 pub mod geometry;
 pub mod model;
+pub mod restore;
 pub mod train;

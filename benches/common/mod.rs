@@ -38,7 +38,9 @@ pub fn python() -> String {
 
 /// Runs `benches/peers/<script>` with `args`; its median seconds, or why it could not run.
 pub fn run_peer(script: &str, args: &[String]) -> Result<f64, String> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/peers").join(script);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("benches/peers")
+        .join(script);
     let out = Command::new(python())
         .arg(&path)
         .args(args)
@@ -51,7 +53,10 @@ pub fn run_peer(script: &str, args: &[String]) -> Result<f64, String> {
         .and_then(|s| s.trim().parse().ok())
         .ok_or_else(|| {
             let err = String::from_utf8_lossy(&out.stderr);
-            format!("peer {script} gave no result: {}", err.lines().last().unwrap_or(""))
+            format!(
+                "peer {script} gave no result: {}",
+                err.lines().last().unwrap_or("")
+            )
         })
 }
 

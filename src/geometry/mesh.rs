@@ -18,7 +18,9 @@ pub enum MeshError {
         vertex: usize,
     },
     /// A triangle refers to a vertex that does not exist.
-    #[error("triangle {triangle} refers to vertex {index}, but the mesh has {vertex_count} vertices")]
+    #[error(
+        "triangle {triangle} refers to vertex {index}, but the mesh has {vertex_count} vertices"
+    )]
     IndexOutOfRange {
         /// Index of the offending triangle.
         triangle: usize,
@@ -336,7 +338,8 @@ impl Mesh {
     /// count as distinct vertices.
     pub fn topology(&self) -> TopologyStats {
         // Directed-edge multiplicities per undirected edge: (forward uses, backward uses).
-        let mut edges: HashMap<(u32, u32), (u32, u32)> = HashMap::with_capacity(self.triangles.len() * 2);
+        let mut edges: HashMap<(u32, u32), (u32, u32)> =
+            HashMap::with_capacity(self.triangles.len() * 2);
         for tri in &self.triangles {
             for k in 0..3 {
                 let (a, b) = (tri[k], tri[(k + 1) % 3]);
@@ -465,12 +468,18 @@ pub(crate) mod tests {
             .map(|i| [(i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32])
             .collect();
         let triangles = vec![
-            [0, 2, 1], [1, 2, 3], // z = 0
-            [4, 5, 6], [5, 7, 6], // z = 1
-            [0, 1, 4], [1, 5, 4], // y = 0
-            [2, 6, 3], [3, 6, 7], // y = 1
-            [0, 4, 2], [2, 4, 6], // x = 0
-            [1, 3, 5], [3, 7, 5], // x = 1
+            [0, 2, 1],
+            [1, 2, 3], // z = 0
+            [4, 5, 6],
+            [5, 7, 6], // z = 1
+            [0, 1, 4],
+            [1, 5, 4], // y = 0
+            [2, 6, 3],
+            [3, 6, 7], // y = 1
+            [0, 4, 2],
+            [2, 4, 6], // x = 0
+            [1, 3, 5],
+            [3, 7, 5], // x = 1
         ];
         Mesh::new(positions, triangles).unwrap()
     }
@@ -543,7 +552,11 @@ pub(crate) mod tests {
         assert_eq!(two.component_count(), 2);
         let parts = two.components();
         assert_eq!(parts.len(), 2);
-        assert!(parts.iter().all(|p| p.positions.len() == 8 && p.topology().is_watertight()));
+        assert!(
+            parts
+                .iter()
+                .all(|p| p.positions.len() == 8 && p.topology().is_watertight())
+        );
         assert!((two.volume() - 2.0).abs() < 1e-9);
     }
 

@@ -148,7 +148,11 @@ mod tests {
 
     #[test]
     fn rotations_are_proper_and_map_up_to_y() {
-        for (up, axis) in [(UpAxis::X, Vec3::X), (UpAxis::Y, Vec3::Y), (UpAxis::Z, Vec3::Z)] {
+        for (up, axis) in [
+            (UpAxis::X, Vec3::X),
+            (UpAxis::Y, Vec3::Y),
+            (UpAxis::Z, Vec3::Z),
+        ] {
             let r = up.rotation_to_y_up();
             assert!((r.determinant() - 1.0).abs() < 1e-6);
             assert!((r * axis - Vec3::Y).length() < 1e-6);
@@ -175,7 +179,8 @@ mod tests {
     #[test]
     fn composition_matches_sequential_application() {
         let a = Similarity::normalizing([Vec3::ZERO, Vec3::new(3.0, 1.0, 2.0)], UpAxis::Z).unwrap();
-        let b = Similarity::normalizing([Vec3::splat(-1.0), Vec3::new(0.5, 4.0, 2.0)], UpAxis::X).unwrap();
+        let b = Similarity::normalizing([Vec3::splat(-1.0), Vec3::new(0.5, 4.0, 2.0)], UpAxis::X)
+            .unwrap();
         let p = Vec3::new(0.3, -0.7, 1.9);
         assert!((a.then(&b).to_model(p) - b.to_model(a.to_model(p))).length() < 1e-5);
     }
