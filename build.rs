@@ -16,8 +16,9 @@ fn main() {
             return;
         }
     };
+    // Only src/ffi is parsed, so the header holds the C API and nothing else of the crate.
     match cbindgen::Builder::new()
-        .with_crate(&crate_dir)
+        .with_src(crate_dir.join("src/ffi/mod.rs"))
         .with_config(config)
         .generate()
     {

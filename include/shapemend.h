@@ -9,218 +9,198 @@
 #include <stdint.h>
 
 /*
- Version of the manifest layout.
+ Mesh format: chosen by the file extension.
  */
-#define MANIFEST_FORMAT 1
+#define SHAPEMEND_FORMAT_AUTO 0
 
 /*
- Tool coordinates beyond this (in tool units, after the cubic warp's shift) no longer bend
- further: the cubic warp's slope, and so the tool's Lipschitz bound, stays finite everywhere.
- The tool's surface lies within about one tool unit of its centre, well inside the clamp.
+ Mesh format: binary STL.
  */
-#define CUBIC_WARP_CLAMP 2.0
+#define SHAPEMEND_FORMAT_STL 1
 
 /*
- A bound on the Euclidean norm of the gradient of [`value_noise`].
-
- Along one axis the noise is a fade-blend of two values in [−1, 1], so a partial derivative is at
- most `FADE_SLOPE_MAX · 2`; the gradient norm is at most √3 times that.
+ Mesh format: Wavefront OBJ.
  */
-#define VALUE_NOISE_GRADIENT_BOUND ((FADE_SLOPE_MAX * 2.0) * 1.7320508)
+#define SHAPEMEND_FORMAT_OBJ 2
 
 /*
- Bit of [`SampleSet::labels`]: the point is inside the complete shape C.
+ Mesh format: PLY (written as binary little-endian).
  */
-#define LABEL_COMPLETE (1 << 0)
+#define SHAPEMEND_FORMAT_PLY 3
 
 /*
- Bit: inside the break set B (the part of space that the fracture keeps).
+ Mesh format: OFF.
  */
-#define LABEL_BREAK (1 << 1)
+#define SHAPEMEND_FORMAT_OFF 4
 
 /*
- Bit: inside the fractured part F = C ∩ B.
+ Mesh format: 3MF.
  */
-#define LABEL_FRACTURED (1 << 2)
+#define SHAPEMEND_FORMAT_3MF 5
 
 /*
- Bit: inside the restoration R = C \ B.
+ ABI major version: changes only with incompatible changes to the C API.
  */
-#define LABEL_RESTORATION (1 << 3)
+#define SHAPEMEND_ABI_VERSION_MAJOR 0
 
 /*
- The four occupancy bits.
+ ABI minor version: grows when functions, keys or codes are added.
  */
-#define LABEL_OCCUPANCY_MASK 15
+#define SHAPEMEND_ABI_VERSION_MINOR 1
 
 /*
- Position of the [`SampleSource`] field in a label byte.
+ `(major << 16) | minor` of the header the host compiled against.
  */
-#define LABEL_SOURCE_SHIFT 4
+#define SHAPEMEND_ABI_VERSION ((SHAPEMEND_ABI_VERSION_MAJOR << 16) | SHAPEMEND_ABI_VERSION_MINOR)
 
 /*
- The [`SampleSource`] field of a label byte.
+ An opaque triangle mesh owned by the library.
  */
-#define LABEL_SOURCE_MASK 112
+typedef struct shapemend_mesh shapemend_mesh;
 
 /*
- Standard deviation of the Gaussian offset of near-surface samples, in model units
- (the reference's N(0, 0.01²)).
+ Result of every fallible C API function (`SHAPEMEND_OK` or an error code).
  */
-#define NEAR_SURFACE_SIGMA 0.01
+typedef uint32_t shapemend_status;
 
 /*
- The format version this code writes and reads.
+ Success.
  */
-#define FORMAT_VERSION 1
+#define SHAPEMEND_OK 0
 
 /*
- Flag: label bits 4–6 carry the [`SampleSource`] (always set by this writer).
+ A required pointer was NULL.
  */
-#define FLAG_SOURCES 1
+#define SHAPEMEND_ERR_NULL_ARGUMENT 1
 
 /*
- Bytes before the points: magic, version, flags, count and the 13 f32 of the similarity.
+ Bad value: NaN/Inf coordinate, index out of range, zero count, unknown enum or key, ...
  */
-#define HEADER_BYTES ((((8 + 4) + 4) + 8) + (SIMILARITY_FLOATS * 4))
+#define SHAPEMEND_ERR_INVALID_ARGUMENT 2
 
 /*
- Bytes per point: three f32 coordinates and one label byte.
+ A file could not be read or written.
  */
-#define BYTES_PER_POINT 13
+#define SHAPEMEND_ERR_IO 3
 
 /*
- Bytes of the trailing checksum.
+ File content is malformed or of an unknown format.
  */
-#define CHECKSUM_BYTES 4
+#define SHAPEMEND_ERR_FORMAT 4
 
 /*
- Thinnest wall, leg, handle or plate any class produces, in model units (longest side 1):
- two cells of a 96³ grid, so marching cubes at 96–128 nodes resolves every part.
+ Model file of another format version or architecture.
  */
-#define MIN_FEATURE_THICKNESS 0.02
+#define SHAPEMEND_ERR_MODEL_INCOMPATIBLE 5
 
 /*
- Largest vertex, face or triangle count a file may declare or hold: more is rejected as
- [`IoError::TooLarge`] before anything is allocated for it.
+ Call out of order (extract before infer, ttt before infer, infer without input).
  */
-#define MAX_ELEMENTS (1 << 31)
+#define SHAPEMEND_ERR_BAD_STATE 6
 
 /*
- Smallest distance, as a fraction of the grid spacing, between a surface vertex and a grid
- node. Keeps vertices on different edges apart (no duplicates, no zero-area triangles) at a cost
- of at most this fraction of the spacing in accuracy.
+ Cancelled by a progress callback or `shapemend_job_cancel`.
  */
-#define EDGE_MARGIN (1.0 / 1024.0)
+#define SHAPEMEND_CANCELLED 7
 
 /*
- Surface samples per mesh in the paper's evaluation tables.
+ The operation produced nothing (e.g. an empty mesh).
  */
-#define DEFAULT_CHAMFER_SAMPLES 2000
+#define SHAPEMEND_ERR_EMPTY_RESULT 8
 
 /*
- Samples drawn from one random stream; fixed so the output does not depend on the thread count.
+ An allocation failed or a size limit was exceeded.
  */
-#define SAMPLES_PER_CHUNK 4096
+#define SHAPEMEND_ERR_OUT_OF_MEMORY 9
 
 /*
- Longest side of F's bounding box in the model frame.
+ A bug: a caught panic or a broken invariant.
  */
-#define NORMALIZED_LONGEST_SIDE 1.0
+#define SHAPEMEND_ERR_INTERNAL 10
+
+#ifdef __cplusplus
+extern "C" {
+#endif // __cplusplus
 
 /*
- Half the edge of the cube, centred at the origin of the model frame, in which the networks are
- trained and evaluated. Larger than F's half-extent 0.5 because the complete shape may reach past
- F's box where a large piece was removed.
+ Copies the calling thread's last error message into `buf` (NUL-terminated, truncated to
+ `cap`) and returns its full length without the NUL; 0 when there is none. `buf` may be NULL
+ (or `cap` 0) to ask for the length only.
+
+ # Safety
+ `buf` is NULL or valid for `cap` bytes of writes.
  */
-#define MODEL_DOMAIN_HALF_EXTENT 0.7
+size_t shapemend_last_error_message(char *buf, size_t cap);
 
 /*
- Default opening parameter β: a node is summed from its expansion when the query is farther
- than β times the node's radius from its centroid. Barill et al. use 2; 2.5 with the longer
- series of [`expansion`] keeps the worst |fast − exact| on the test meshes below 4e-4.
+ Copies a host mesh given as arrays. `stride_bytes` is the distance between vertices (0 =
+ tightly packed, 12); `index_count` must be a non-zero multiple of 3. Coordinates must be
+ finite and indices in range.
+
+ # Safety
+ `xyz` holds `vertex_count` vertices at `stride_bytes` apart (each 3 floats); `indices` holds
+ `index_count` values; `out` is writable.
  */
-#define DEFAULT_BETA 2.5
+shapemend_status shapemend_mesh_from_arrays(const float *xyz, size_t vertex_count, size_t stride_bytes, const uint32_t *indices, size_t index_count, struct shapemend_mesh **out);
 
 /*
- Marker in [`Node::left`] for leaves.
+ Reads a mesh file (STL, OBJ, PLY, OFF or 3MF, by extension).
+
+ # Safety
+ `path` is a NUL-terminated string; `out` is writable.
  */
-#define Node_LEAF UINT32_MAX
+shapemend_status shapemend_mesh_load(const char *path, struct shapemend_mesh **out);
 
 /*
- Negative slope of every LeakyReLU in the networks (DeepMend).
+ Borrows the vertex coordinates (`3 * vertex_count` floats), valid until the mesh is freed.
+
+ # Safety
+ `m` is NULL or a live mesh; `xyz` and `vertex_count` are writable.
  */
-#define LEAKY_SLOPE 0.01
+shapemend_status shapemend_mesh_vertices(const struct shapemend_mesh *m, const float **xyz, size_t *vertex_count);
 
 /*
- Points per network evaluation in [`ShapeDecoder::occupancy`]: large enough to keep the matrix
- kernels busy, small enough that the activations of the paper preset stay near 100 MB.
+ Borrows the triangle indices (`index_count` values, a multiple of 3), valid until the mesh is
+ freed.
+
+ # Safety
+ `m` is NULL or a live mesh; `indices` and `index_count` are writable.
  */
-#define OCCUPANCY_BATCH 32768
+shapemend_status shapemend_mesh_indices(const struct shapemend_mesh *m, const uint32_t **indices, size_t *index_count);
 
 /*
- Weight of the code regulariser at full strength (§3): `1e-4 · mean ‖z‖²`.
+ Writes the mesh to `path` in `format` (`SHAPEMEND_FORMAT_*`; AUTO = by extension).
+
+ # Safety
+ `m` is NULL or a live mesh; `path` is a NUL-terminated string.
  */
-#define CODE_REGULARISER 1e-4
+shapemend_status shapemend_mesh_save(const struct shapemend_mesh *m, const char *path, uint32_t format);
 
 /*
- Epochs over which the code regulariser ramps up linearly from 0 (§3: `min(1, epoch/100)`).
+ Frees a mesh; NULL is a no-op.
+
+ # Safety
+ `m` is NULL or a mesh from this library not yet freed.
  */
-#define CODE_REGULARISER_RAMP_EPOCHS 100.0
+void shapemend_mesh_free(struct shapemend_mesh *m);
 
 /*
- Weight of the "restoration must not be empty" term of test-time training (§5).
+ A static description of `status`; "unknown status" for values the library does not define.
  */
-#define TTT_NON_EMPTY_WEIGHT 1e-10
+const char *shapemend_status_str(shapemend_status status);
 
 /*
- Largest accepted nodes-per-axis: the field costs 5 bytes per node (value and a flag), so
- 1025³ already needs 5.4 GB.
+ `(major << 16) | minor` of the loaded library; compare with `SHAPEMEND_ABI_VERSION`.
  */
-#define MAX_RESOLUTION 1025
+uint32_t shapemend_abi_version(void);
 
 /*
- Fewest nodes along the longest side of an offset's grid: below this the level set of a
- typical part is not resolved at all.
+ The library version, e.g. "0.1.0" (static, NUL-terminated).
  */
-#define MIN_OFFSET_RESOLUTION 8
+const char *shapemend_version_string(void);
 
-/*
- Adam's ε (PyTorch's default; burn's 1e-5 would swamp the tiny gradients of the scaled loss).
- */
-#define ADAM_EPSILON 1e-8
-
-/*
- Largest norm of a training code (the reference embedding's `max_norm`).
- */
-#define CODE_MAX_NORM 1.0
-
-/*
- A mesh file format.
- */
-typedef struct MeshFormat MeshFormat;
-
-/*
- A procedural object class.
- */
-typedef struct ShapeClass ShapeClass;
-
-/*
- `model = R · caller · s + t`, with a rotation R, a uniform scale s > 0 and a translation t.
- */
-typedef struct Similarity Similarity;
-
-/*
- One of the three parts of a data set.
- */
-typedef struct Split Split;
-
-
-
-
-
-
-
-
+#ifdef __cplusplus
+}  // extern "C"
+#endif  // __cplusplus
 
 #endif  /* SHAPEMEND_H */

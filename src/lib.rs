@@ -10,6 +10,7 @@
 //! - [`ffi`]: the stable C API.
 
 pub mod data;
+pub mod ffi;
 pub mod geometry;
 pub mod model;
 pub mod restore;

@@ -58,15 +58,6 @@ pub(crate) unsafe fn borrow<'a, T>(ptr: *const T, name: &str) -> Result<&'a T, F
     unsafe { ptr.as_ref() }.ok_or_else(|| FfiError::null(name))
 }
 
-/// An exclusive reference from a possibly NULL pointer.
-///
-/// # Safety
-/// `ptr` is NULL or points to a live `T` used by this thread only for `'a`.
-pub(crate) unsafe fn borrow_mut<'a, T>(ptr: *mut T, name: &str) -> Result<&'a mut T, FfiError> {
-    // SAFETY: the caller guarantees a NULL or valid, unaliased pointer.
-    unsafe { ptr.as_mut() }.ok_or_else(|| FfiError::null(name))
-}
-
 /// Checks that an out-parameter is not NULL before any work is done.
 pub(crate) fn check_out<T>(out: *mut T, name: &str) -> Result<(), FfiError> {
     if out.is_null() {

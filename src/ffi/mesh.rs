@@ -80,7 +80,7 @@ pub unsafe extern "C" fn shapemend_mesh_from_arrays(
                 "vertex_count and index_count must be non-zero",
             ));
         }
-        if index_count % 3 != 0 {
+        if !index_count.is_multiple_of(3) {
             return Err(FfiError::invalid(format!(
                 "index_count {index_count} is not a multiple of 3"
             )));
@@ -92,7 +92,7 @@ pub unsafe extern "C" fn shapemend_mesh_from_arrays(
             ));
         }
         let stride = if stride_bytes == 0 { 12 } else { stride_bytes };
-        if stride < 12 || stride % std::mem::align_of::<f32>() != 0 {
+        if stride < 12 || !stride.is_multiple_of(std::mem::align_of::<f32>()) {
             return Err(FfiError::invalid(format!(
                 "stride_bytes {stride_bytes} must be 0 or a multiple of 4 that is at least 12"
             )));
@@ -223,4 +223,170 @@ pub unsafe extern "C" fn shapemend_mesh_free(m: *mut shapemend_mesh) {
             drop(unsafe { Box::from_raw(m) });
         }
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ffi::status::*;
+    use std::ffi::CString;
+    use std::ptr::{null, null_mut};
+
+    const XYZ: [f32; 12] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    const TETRA: [u32; 12] = [0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3];
+
+    fn from_arrays(
+        xyz: &[f32],
+        stride: usize,
+        indices: &[u32],
+    ) -> (shapemend_status, *mut shapemend_mesh) {
+        let mut out = null_mut();
+        let count = if stride == 0 {
+            xyz.len() / 3
+        } else {
+            xyz.len() * 4 / stride
+        };
+        let status = unsafe {
+            shapemend_mesh_from_arrays(
+                xyz.as_ptr(),
+                count,
+                stride,
+                indices.as_ptr(),
+                indices.len(),
+                &mut out,
+            )
+        };
+        (status, out)
+    }
+
+    #[test]
+    fn arrays_round_trip_with_and_without_stride() {
+        let (status, mesh) = from_arrays(&XYZ, 0, &TETRA);
+        assert_eq!(status, SHAPEMEND_OK);
+        let (mut xyz, mut n) = (null(), 0usize);
+        assert_eq!(
+            unsafe { shapemend_mesh_vertices(mesh, &mut xyz, &mut n) },
+            SHAPEMEND_OK
+        );
+        assert_eq!(unsafe { std::slice::from_raw_parts(xyz, 3 * n) }, &XYZ);
+        let (mut idx, mut k) = (null(), 0usize);
+        assert_eq!(
+            unsafe { shapemend_mesh_indices(mesh, &mut idx, &mut k) },
+            SHAPEMEND_OK
+        );
+        assert_eq!(unsafe { std::slice::from_raw_parts(idx, k) }, &TETRA);
+        unsafe { shapemend_mesh_free(mesh) };
+
+        // The same vertices interleaved with a colour (stride 24 bytes).
+        let padded: Vec<f32> = XYZ
+            .chunks(3)
+            .flat_map(|p| [p[0], p[1], p[2], 9.0, 9.0, 9.0])
+            .collect();
+        let (status, mesh) = from_arrays(&padded, 24, &TETRA);
+        assert_eq!(status, SHAPEMEND_OK);
+        let m = unsafe { &*mesh };
+        assert_eq!(m.mesh.flat_positions(), &XYZ);
+        unsafe { shapemend_mesh_free(mesh) };
+    }
+
+    #[test]
+    fn bad_arrays_are_rejected_and_outputs_untouched() {
+        let mut nan = XYZ;
+        nan[4] = f32::NAN;
+        for (xyz, indices, want) in [
+            (&nan[..], &TETRA[..], SHAPEMEND_ERR_INVALID_ARGUMENT),
+            (&XYZ[..], &[0, 1, 4][..], SHAPEMEND_ERR_INVALID_ARGUMENT),
+            (&XYZ[..], &[0, 1][..], SHAPEMEND_ERR_INVALID_ARGUMENT),
+        ] {
+            let sentinel = 0x1234 as *mut shapemend_mesh;
+            let mut out = sentinel;
+            let status = unsafe {
+                shapemend_mesh_from_arrays(
+                    xyz.as_ptr(),
+                    4,
+                    0,
+                    indices.as_ptr(),
+                    indices.len(),
+                    &mut out,
+                )
+            };
+            assert_eq!(status, want);
+            assert_eq!(out, sentinel, "output written on failure");
+        }
+        let mut out = null_mut();
+        let status =
+            unsafe { shapemend_mesh_from_arrays(null(), 4, 0, TETRA.as_ptr(), 12, &mut out) };
+        assert_eq!(status, SHAPEMEND_ERR_NULL_ARGUMENT);
+        let status =
+            unsafe { shapemend_mesh_from_arrays(XYZ.as_ptr(), 4, 8, TETRA.as_ptr(), 12, &mut out) };
+        assert_eq!(status, SHAPEMEND_ERR_INVALID_ARGUMENT);
+        let status = unsafe {
+            shapemend_mesh_from_arrays(
+                XYZ.as_ptr(),
+                usize::MAX / 2,
+                0,
+                TETRA.as_ptr(),
+                12,
+                &mut out,
+            )
+        };
+        assert_eq!(status, SHAPEMEND_ERR_OUT_OF_MEMORY);
+        let status = unsafe {
+            shapemend_mesh_from_arrays(XYZ.as_ptr(), 4, 0, TETRA.as_ptr(), 12, null_mut())
+        };
+        assert_eq!(status, SHAPEMEND_ERR_NULL_ARGUMENT);
+        unsafe { shapemend_mesh_free(null_mut()) };
+    }
+
+    #[test]
+    fn save_and_load_through_the_c_api() {
+        let (_, mesh) = from_arrays(&XYZ, 0, &TETRA);
+        let dir = std::env::temp_dir().join(format!("shapemend-ffi-mesh-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (name, format) in [
+            ("a.stl", SHAPEMEND_FORMAT_AUTO),
+            ("b.bin", SHAPEMEND_FORMAT_PLY),
+            ("c.3mf", SHAPEMEND_FORMAT_3MF),
+        ] {
+            let path = CString::new(dir.join(name).to_str().unwrap()).unwrap();
+            assert_eq!(
+                unsafe { shapemend_mesh_save(mesh, path.as_ptr(), format) },
+                SHAPEMEND_OK,
+                "{name}"
+            );
+        }
+        let path = CString::new(dir.join("a.stl").to_str().unwrap()).unwrap();
+        let mut loaded = null_mut();
+        assert_eq!(
+            unsafe { shapemend_mesh_load(path.as_ptr(), &mut loaded) },
+            SHAPEMEND_OK
+        );
+        assert_eq!(unsafe { &*loaded }.mesh.triangles.len(), 4);
+        unsafe { shapemend_mesh_free(loaded) };
+
+        let missing = CString::new(dir.join("missing.stl").to_str().unwrap()).unwrap();
+        assert_eq!(
+            unsafe { shapemend_mesh_load(missing.as_ptr(), &mut loaded) },
+            SHAPEMEND_ERR_IO
+        );
+        let garbage = dir.join("garbage.off");
+        std::fs::write(&garbage, b"OFF\n3 1 0\n0 0 0\n").unwrap();
+        let garbage = CString::new(garbage.to_str().unwrap()).unwrap();
+        assert_eq!(
+            unsafe { shapemend_mesh_load(garbage.as_ptr(), &mut loaded) },
+            SHAPEMEND_ERR_FORMAT
+        );
+        let path = CString::new(dir.join("d.stl").to_str().unwrap()).unwrap();
+        assert_eq!(
+            unsafe { shapemend_mesh_save(mesh, path.as_ptr(), 77) },
+            SHAPEMEND_ERR_INVALID_ARGUMENT
+        );
+        let not_utf8 = [0xffu8, 0xfe, 0];
+        assert_eq!(
+            unsafe { shapemend_mesh_load(not_utf8.as_ptr().cast(), &mut loaded) },
+            SHAPEMEND_ERR_INVALID_ARGUMENT
+        );
+        unsafe { shapemend_mesh_free(mesh) };
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }
