@@ -9,7 +9,6 @@ mod common;
 
 use std::f32::consts::TAU;
 use std::path::Path;
-use std::time::Instant;
 
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
@@ -81,6 +80,38 @@ fn torus(around: u32, tube: u32) -> Mesh {
     Mesh::new(positions, triangles).expect("torus indices are in range")
 }
 
+/// CPU seconds all threads of this process have run so far, from Linux's per-thread schedstat
+/// (None elsewhere). The machine is shared, so CPU time shows the work where wall time shows the
+/// wait as well.
+fn process_cpu_seconds() -> Option<f64> {
+    let mut nanoseconds = 0u64;
+    for task in std::fs::read_dir("/proc/self/task").ok()? {
+        let stat = std::fs::read_to_string(task.ok()?.path().join("schedstat")).ok()?;
+        nanoseconds += stat.split_whitespace().next()?.parse::<u64>().ok()?;
+    }
+    Some(nanoseconds as f64 * 1e-9)
+}
+
+/// Median wall seconds of `reps` runs of `f` (after a warm-up run, as [`common::median_seconds`])
+/// and the mean CPU seconds per run over all of them, when the platform reports it.
+fn wall_and_cpu(reps: usize, f: impl FnMut()) -> (f64, Option<f64>) {
+    let before = process_cpu_seconds();
+    let wall = common::median_seconds(reps, f);
+    let runs = (reps.max(1) + 1) as f64;
+    let cpu = before
+        .zip(process_cpu_seconds())
+        .map(|(before, after)| (after - before) / runs);
+    (wall, cpu)
+}
+
+/// The 1-minute load average, to judge how contended the timings were.
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "unknown".into())
+}
+
 fn main() {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(THREADS)
@@ -119,23 +150,35 @@ fn main() {
         );
 
         let mut fast = Vec::new();
-        let query_s = common::median_seconds(3, || {
+        let (query_s, query_cpu) = wall_and_cpu(3, || {
             fast = winding.winding_numbers(&points);
         });
         println!(
-            "fast winding, {} points: {:.3} s ({:.2} M points/s)",
+            "fast winding, {} points: {:.3} s wall ({:.2} M points/s){}; load average {}",
             points.len(),
             query_s,
-            points.len() as f64 / query_s / 1e6
+            points.len() as f64 / query_s / 1e6,
+            query_cpu
+                .map(|cpu| format!(
+                    ", {cpu:.3} CPU-s ({:.2} us per point per thread)",
+                    cpu / points.len() as f64 * 1e6
+                ))
+                .unwrap_or_default(),
+            load_average()
         );
 
         let subset = &points[..EXACT_POINTS];
-        let start = Instant::now();
-        let exact: Vec<f32> = subset.iter().map(|&p| winding.exact_winding_number(p)).collect();
-        let exact_per_point = start.elapsed().as_secs_f64() / subset.len() as f64;
-        let start = Instant::now();
-        let fast_subset: Vec<f32> = subset.iter().map(|&p| winding.winding_number(p)).collect();
-        let fast_per_point = start.elapsed().as_secs_f64() / subset.len() as f64;
+        // Single-threaded on this thread, so CPU time is this thread's work.
+        let mut exact = Vec::new();
+        let (exact_wall, exact_cpu) = wall_and_cpu(1, || {
+            exact = subset.iter().map(|&p| winding.exact_winding_number(p)).collect();
+        });
+        let mut fast_subset = Vec::new();
+        let (fast_wall, fast_cpu) = wall_and_cpu(3, || {
+            fast_subset = subset.iter().map(|&p| winding.winding_number(p)).collect();
+        });
+        let exact_per_point = exact_cpu.unwrap_or(exact_wall) / subset.len() as f64;
+        let fast_per_point = fast_cpu.unwrap_or(fast_wall) / subset.len() as f64;
         let max_error = fast_subset
             .iter()
             .zip(&exact)
@@ -144,8 +187,8 @@ fn main() {
         let mean_error =
             fast_subset.iter().zip(&exact).map(|(f, e)| f64::from((f - e).abs())).sum::<f64>() / subset.len() as f64;
         println!(
-            "exact brute force, {} points, 1 thread: {:.1} us/point vs fast {:.2} us/point: {:.0}x; \
-             |fast - exact| max {:.2e}, mean {:.2e}",
+            "exact brute force, {} points, 1 thread: {:.1} us/point vs fast {:.2} us/point (CPU time): \
+             {:.0}x; |fast - exact| max {:.2e}, mean {:.2e}",
             subset.len(),
             exact_per_point * 1e6,
             fast_per_point * 1e6,
@@ -240,7 +283,7 @@ fn beta_sweep(mesh: &Mesh, points: &[Vec3]) {
     );
     for beta in [2.0f32, 2.25, 2.5, 3.0] {
         let winding = WindingNumber::with_beta(mesh, beta);
-        let seconds = common::median_seconds(3, || {
+        let (wall, cpu) = wall_and_cpu(3, || {
             std::hint::black_box(winding.winding_numbers(subset));
         });
         let fast = winding.winding_numbers(&probes);
@@ -251,9 +294,12 @@ fn beta_sweep(mesh: &Mesh, points: &[Vec3]) {
             .collect();
         let max = errors.iter().copied().fold(0.0f32, f32::max);
         let mean = errors.iter().map(|&e| f64::from(e)).sum::<f64>() / errors.len() as f64;
+        let per_million = |seconds: f64| seconds * 1e6 / SWEEP_POINTS as f64;
         println!(
-            "  beta {beta:>3}: {:>7.3} s per 1M points, max error {max:.2e}, mean {mean:.2e}",
-            seconds * 1e6 / SWEEP_POINTS as f64
+            "  beta {beta:>4}: {:>7.3} s wall{} per 1M points, max error {max:.2e}, mean {mean:.2e}",
+            per_million(wall),
+            cpu.map(|cpu| format!(" ({:.3} CPU-s)", per_million(cpu)))
+                .unwrap_or_default(),
         );
     }
 }

@@ -54,6 +54,9 @@ enum Command {
         /// Labelled samples to write.
         #[arg(long, default_value_t = 100_000)]
         samples: usize,
+        /// Marching-cubes nodes along the longest side for the output meshes.
+        #[arg(long, default_value_t = FractureConfig::default().resolution)]
+        resolution: usize,
         /// Output directory.
         #[arg(long)]
         out: PathBuf,
@@ -152,8 +155,9 @@ fn run(command: Command) -> CliResult {
             removed,
             seed,
             samples,
+            resolution,
             out,
-        } => fracture(&input, removed, seed, samples, &out),
+        } => fracture(&input, removed, seed, samples, resolution, &out),
         Command::Dataset {
             class,
             count,
@@ -219,12 +223,20 @@ fn generate(
     Ok(())
 }
 
-fn fracture(input: &Path, removed: (f32, f32), seed: u64, samples: usize, out: &Path) -> CliResult {
+fn fracture(
+    input: &Path,
+    removed: (f32, f32),
+    seed: u64,
+    samples: usize,
+    resolution: usize,
+    out: &Path,
+) -> CliResult {
     let start = Instant::now();
     let mesh = read_mesh(input)?;
     let config = FractureConfig {
         removed: removed.0..=removed.1,
         samples,
+        resolution,
         ..FractureConfig::default()
     };
     let result = fracture_mesh(&mesh, &config, seed)?;

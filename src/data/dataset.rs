@@ -477,7 +477,6 @@ mod tests {
     fn small_config() -> FractureConfig {
         FractureConfig {
             resolution: 48,
-            connectivity_resolution: 48,
             volume_points: 8000,
             samples: 2000,
             ..FractureConfig::DATASET_1

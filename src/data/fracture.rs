@@ -8,7 +8,8 @@
 //!
 //! How a fracture is found ([`fracture`]):
 //! 1. a target fraction is drawn from the configured range;
-//! 2. a fixed Monte Carlo set of points inside C is drawn (C is evaluated once);
+//! 2. a fixed Monte Carlo set of points inside C is drawn, and C's signed distance is evaluated at
+//!    the nodes of a grid over its bounds (C is evaluated once, not per attempt);
 //! 3. per attempt, a tool is placed: a jittered sphere or a box, randomly rotated, centred near a
 //!    random point of C's surface, bent by a cubic warp and roughened by fractal noise;
 //! 4. the tool's `offset` (which grows it where positive) is solved so the tool holds the target
@@ -18,8 +19,13 @@
 //!    (k+1)-th smallest value, which is computed directly (exact, and only the tool is evaluated);
 //! 5. the attempt is rejected when that offset would shrink or grow the tool beyond the configured
 //!    limits (the fraction cannot be reached with this placement) or when R is not one 6-connected
-//!    piece of voxels on a grid over C's bounds (every voxel counts: a single stray voxel is a
-//!    second piece), and a new placement is tried with the attempt number mixed into the seed.
+//!    piece of grid nodes (every node counts: a single stray node is a second piece), and a new
+//!    placement is tried with the attempt number mixed into the seed.
+//!
+//! The one-piece grid is by default the meshing grid itself ([`meshing_grid`] at
+//! `config.resolution`), so the test sees exactly the nodes the R mesh encloses, and the accepted
+//! attempt's tool values are meshed directly ([`fracture_solid`]). A coarser grid (the reference's
+//! voxel check, or 64³) misses specks that the 128³ mesh then shows as extra components.
 //!
 //! Everything is a pure function of the seed: the same seed gives the same tool on any thread
 //! count.
@@ -137,8 +143,11 @@ pub struct FractureConfig {
     pub removed: RangeInclusive<f32>,
     /// Marching-cubes nodes along the longest side of C's bounds when meshing C, F and R.
     pub resolution: usize,
-    /// Voxels along the longest side of C's bounds for the one-piece test of R.
-    pub connectivity_resolution: usize,
+    /// Grid nodes along the longest side of C's bounds for the one-piece test of R; `None` (the
+    /// default) means `resolution`: the test then runs on the meshing grid's own nodes (one piece
+    /// of nodes is one R mesh), shares C's evaluation with the meshing, and the accepted tool's
+    /// values are meshed directly.
+    pub connectivity_resolution: Option<usize>,
     /// Tool placements tried before giving up.
     pub max_attempts: u32,
     /// Monte Carlo points inside C on which the removed fraction is measured.
@@ -177,7 +186,7 @@ impl FractureConfig {
     pub const DATASET_1: FractureConfig = FractureConfig {
         removed: 0.05..=0.20,
         resolution: 128,
-        connectivity_resolution: 64,
+        connectivity_resolution: None,
         max_attempts: 64,
         volume_points: 65_536,
         samples: 100_000,
@@ -201,6 +210,11 @@ impl FractureConfig {
         ..Self::DATASET_1
     };
 
+    /// Nodes along C's longest side of the one-piece test's grid.
+    pub fn connectivity_resolution(&self) -> usize {
+        self.connectivity_resolution.unwrap_or(self.resolution)
+    }
+
     /// Checks every field's range.
     pub fn validate(&self) -> Result<(), FractureError> {
         let bad = |what: String| Err(FractureError::InvalidConfig(what));
@@ -219,10 +233,10 @@ impl FractureConfig {
                 self.resolution
             ));
         }
-        if self.connectivity_resolution < 4 {
+        if self.connectivity_resolution() < 8 {
             return bad(format!(
-                "connectivity_resolution must be at least 4, got {}",
-                self.connectivity_resolution
+                "connectivity_resolution must be at least 8, got {}",
+                self.connectivity_resolution()
             ));
         }
         if self.max_attempts == 0 {
@@ -814,57 +828,88 @@ fn count_for_fraction(target: f64, lo: f64, hi: f64, n: usize) -> Option<usize> 
     (k_lo <= k_hi).then(|| ((target * nf).round() as usize).clamp(k_lo, k_hi))
 }
 
-/// Voxel centres over C's bounds with C's inside test evaluated once; per attempt only the tool is
-/// evaluated at C's inside voxels, and R's 6-connected pieces are counted.
-struct VoxelGrid {
+/// C's signed distance at the nodes of a grid, evaluated once, and the nodes where the tool can
+/// matter: those inside C or next to a node inside C (see [`mesh_parts`]). Each attempt evaluates
+/// only the tool, only there; the one-piece test and the meshes read the same node values, so an
+/// accepted R is one 6-connected piece of exactly the nodes its mesh encloses.
+struct NodeField {
     grid: GridSpec,
-    /// Flat indices of the voxels whose centre is inside C.
-    inside_indices: Vec<usize>,
-    /// Their centres, in the same order.
-    inside_centres: Vec<Vec3>,
+    d_complete: Vec<f32>,
+    /// Flat indices of the nodes inside C or 6-adjacent to one inside C, ascending.
+    near_inside: Vec<usize>,
+    /// Their positions, in the same order.
+    near_points: Vec<Vec3>,
 }
 
-impl VoxelGrid {
-    fn new(complete: &dyn Solid, bounds: &Aabb, per_longest_side: usize) -> Self {
-        let spacing = bounds.longest_side() / per_longest_side as f32;
-        let extent = bounds.extent();
-        let count = |e: f32| ((e / spacing).ceil() as usize).max(1);
-        let nodes = [count(extent.x), count(extent.y), count(extent.z)];
-        // Centre the voxel lattice on the bounds so no axis is favoured.
-        let covered = Vec3::new(nodes[0] as f32, nodes[1] as f32, nodes[2] as f32) * spacing;
-        let origin = bounds.center() - covered * 0.5 + Vec3::splat(0.5 * spacing);
-        let grid = GridSpec {
-            origin,
-            spacing,
-            nodes,
-        };
-        let centres = grid.positions();
-        let flags = complete.contains_batch(&centres);
-        let (inside_indices, inside_centres) = centres
-            .into_iter()
-            .zip(flags)
-            .enumerate()
-            .filter_map(|(i, (p, f))| f.then_some((i, p)))
-            .unzip();
+impl NodeField {
+    fn new(complete: &dyn Solid, grid: GridSpec) -> Self {
+        let nodes = grid.positions();
+        let d_complete = complete.signed_distances(&nodes);
+        let [nx, ny, nz] = grid.nodes;
+        let inside = |v: usize| d_complete[v] < 0.0;
+        let near_inside: Vec<usize> = (0..nodes.len())
+            .into_par_iter()
+            .with_min_len(MIN_POINTS_PER_TASK)
+            .filter(|&v| {
+                let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));
+                inside(v)
+                    || (i > 0 && inside(v - 1))
+                    || (i + 1 < nx && inside(v + 1))
+                    || (j > 0 && inside(v - nx))
+                    || (j + 1 < ny && inside(v + nx))
+                    || (k > 0 && inside(v - nx * ny))
+                    || (k + 1 < nz && inside(v + nx * ny))
+            })
+            .collect();
+        let near_points = near_inside.iter().map(|&v| nodes[v]).collect();
         Self {
             grid,
-            inside_indices,
-            inside_centres,
+            d_complete,
+            near_inside,
+            near_points,
         }
     }
 
-    /// Number of 6-connected pieces of R = C ∩ T on the voxels, counting stops at `limit`.
-    fn restoration_pieces(&self, tool: &FractureTool, limit: usize) -> usize {
-        let in_tool = tool.contains_batch(&self.inside_centres);
+    /// The tool's signed distance at [`NodeField::near_points`].
+    fn tool_values(&self, tool: &FractureTool) -> Vec<f32> {
+        tool.signed_distances(&self.near_points)
+    }
+
+    /// Number of 6-connected pieces of the nodes inside R (d_C < 0 and d_T < 0, the nodes its
+    /// mesh encloses), counting stops at `limit`.
+    fn restoration_pieces(&self, d_tool_near: &[f32], limit: usize) -> usize {
         let mut occupied = vec![false; self.grid.node_count()];
-        for (&index, &t) in self.inside_indices.iter().zip(&in_tool) {
-            occupied[index] = t;
+        for (&v, &t) in self.near_inside.iter().zip(d_tool_near) {
+            occupied[v] = self.d_complete[v] < 0.0 && t < 0.0;
         }
         count_pieces(&mut occupied, self.grid.nodes, limit)
     }
+
+    /// Meshes of C, F and R from C's values and the tool's values at the near nodes.
+    fn meshes(&self, d_tool_near: &[f32]) -> PartMeshes {
+        // NaN marks "not evaluated, not needed" (the tool's field is finite wherever it is asked).
+        let mut d_tool = vec![f32::NAN; self.d_complete.len()];
+        for (&v, &d) in self.near_inside.iter().zip(d_tool_near) {
+            d_tool[v] = d;
+        }
+        // marching_cubes_closed is inside where the value exceeds the iso level: negate.
+        let negated = |combine: &(dyn Fn(f32, f32) -> f32 + Sync)| -> Vec<f32> {
+            self.d_complete
+                .par_iter()
+                .zip(&d_tool)
+                .map(|(&c, &t)| if t.is_nan() { -c } else { -combine(c, t) })
+                .collect()
+        };
+        let complete_values: Vec<f32> = self.d_complete.par_iter().map(|&c| -c).collect();
+        PartMeshes {
+            complete: marching_cubes_closed(&self.grid, &complete_values, 0.0),
+            fractured: marching_cubes_closed(&self.grid, &negated(&|c, t| c.max(-t)), 0.0),
+            restoration: marching_cubes_closed(&self.grid, &negated(&|c, t| c.max(t)), 0.0),
+        }
+    }
 }
 
-/// Counts 6-connected pieces of `true` voxels (x-fastest storage), clearing them as it goes;
+/// Counts 6-connected pieces of `true` nodes (x-fastest storage), clearing them as it goes;
 /// stops once `limit` pieces are found.
 fn count_pieces(occupied: &mut [bool], [nx, ny, nz]: [usize; 3], limit: usize) -> usize {
     let mut pieces = 0;
@@ -910,21 +955,45 @@ fn count_pieces(occupied: &mut [bool], [nx, ny, nz]: [usize; 3], limit: usize) -
     pieces
 }
 
+/// C's bounds, when they can carry a fracture.
+fn checked_bounds(complete: &dyn Solid) -> Result<Aabb, FractureError> {
+    let bounds = complete.bounds();
+    if usable(&bounds) {
+        Ok(bounds)
+    } else {
+        Err(FractureError::InvalidBounds {
+            min: bounds.min.to_array(),
+            max: bounds.max.to_array(),
+        })
+    }
+}
+
 /// Breaks `complete`: finds a tool that removes a fraction drawn from `config.removed`, as one
-/// connected piece, deterministically for `seed` (see the module documentation for the search).
+/// connected piece on the nodes of a grid with `config.connectivity_resolution()` nodes along C's
+/// longest side, deterministically for `seed` (the search is described in the module docs).
 pub fn fracture(
     complete: &dyn Solid,
     config: &FractureConfig,
     seed: u64,
 ) -> Result<Fracture, FractureError> {
     config.validate()?;
-    let bounds = complete.bounds();
-    if !usable(&bounds) {
-        return Err(FractureError::InvalidBounds {
-            min: bounds.min.to_array(),
-            max: bounds.max.to_array(),
-        });
-    }
+    let bounds = checked_bounds(complete)?;
+    let field = NodeField::new(
+        complete,
+        meshing_grid(&bounds, config.connectivity_resolution()),
+    );
+    search(complete, &bounds, config, seed, &field).map(|(fracture, _)| fracture)
+}
+
+/// The search of [`fracture`] with the one-piece test on `field`; also returns the accepted
+/// tool's values at the field's near nodes, so the caller can mesh without evaluating it again.
+fn search(
+    complete: &dyn Solid,
+    bounds: &Aabb,
+    config: &FractureConfig,
+    seed: u64,
+    field: &NodeField,
+) -> Result<(Fracture, Vec<f32>), FractureError> {
     let (lo, hi) = (
         f64::from(*config.removed.start()),
         f64::from(*config.removed.end()),
@@ -935,13 +1004,12 @@ pub fn fracture(
     } else {
         lo
     };
-    let inside = inside_points(complete, &bounds, config.volume_points, &mut rng)?;
+    let inside = inside_points(complete, bounds, config.volume_points, &mut rng)?;
     let n = inside.len();
-    let voxels = VoxelGrid::new(complete, &bounds, config.connectivity_resolution);
     let (mut disconnected, mut unreachable) = (0, 0);
     for attempt in 1..=config.max_attempts {
         let mut attempt_rng = ChaCha8Rng::seed_from_u64(mix_seed(seed, u64::from(attempt)));
-        let tool = place_tool(complete, &bounds, &inside, config, &mut attempt_rng);
+        let tool = place_tool(complete, bounds, &inside, config, &mut attempt_rng);
         let values = tool.offsetless_values(&inside);
         let offset = count_for_fraction(target, lo, hi, n)
             .and_then(|k| offset_for_count(&values, k))
@@ -960,18 +1028,20 @@ pub fn fracture(
             unreachable += 1;
             continue;
         }
-        if voxels.restoration_pieces(&tool, 2) != 1 {
+        let d_tool_near = field.tool_values(&tool);
+        if field.restoration_pieces(&d_tool_near, 2) != 1 {
             disconnected += 1;
             continue;
         }
-        return Ok(Fracture {
+        let fracture = Fracture {
             tool,
             removed_fraction,
             target_fraction: target,
             attempts: attempt,
             seed,
             volume_points: n,
-        });
+        };
+        return Ok((fracture, d_tool_near));
     }
     Err(FractureError::NoValidFracture {
         attempts: config.max_attempts,
@@ -1002,45 +1072,8 @@ pub fn meshing_grid(bounds: &Aabb, resolution: usize) -> GridSpec {
 /// every value it uses belongs to a node next to one of the other sign. Such a node keeps d_C as
 /// its F and R value (correct sign, never read for a crossing).
 pub fn mesh_parts(complete: &dyn Solid, tool: &FractureTool, grid: &GridSpec) -> PartMeshes {
-    let nodes = grid.positions();
-    let d_complete = complete.signed_distances(&nodes);
-    let [nx, ny, nz] = grid.nodes;
-    let inside = |i: usize| d_complete[i] < 0.0;
-    let near_inside: Vec<usize> = (0..nodes.len())
-        .into_par_iter()
-        .with_min_len(MIN_POINTS_PER_TASK)
-        .filter(|&v| {
-            let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));
-            inside(v)
-                || (i > 0 && inside(v - 1))
-                || (i + 1 < nx && inside(v + 1))
-                || (j > 0 && inside(v - nx))
-                || (j + 1 < ny && inside(v + nx))
-                || (k > 0 && inside(v - nx * ny))
-                || (k + 1 < nz && inside(v + nx * ny))
-        })
-        .collect();
-    let points: Vec<Vec3> = near_inside.iter().map(|&v| nodes[v]).collect();
-    drop(nodes);
-    // NaN marks "not evaluated, not needed" (the tool's field is finite wherever it is asked).
-    let mut d_tool = vec![f32::NAN; d_complete.len()];
-    for (&v, d) in near_inside.iter().zip(tool.signed_distances(&points)) {
-        d_tool[v] = d;
-    }
-    // marching_cubes_closed is inside where the value exceeds the iso level: negate distances.
-    let negated = |combine: &(dyn Fn(f32, f32) -> f32 + Sync)| -> Vec<f32> {
-        d_complete
-            .par_iter()
-            .zip(&d_tool)
-            .map(|(&c, &t)| if t.is_nan() { -c } else { -combine(c, t) })
-            .collect()
-    };
-    let complete_values: Vec<f32> = d_complete.par_iter().map(|&c| -c).collect();
-    PartMeshes {
-        complete: marching_cubes_closed(grid, &complete_values, 0.0),
-        fractured: marching_cubes_closed(grid, &negated(&|c, t| c.max(-t)), 0.0),
-        restoration: marching_cubes_closed(grid, &negated(&|c, t| c.max(t)), 0.0),
-    }
+    let field = NodeField::new(complete, *grid);
+    field.meshes(&field.tool_values(tool))
 }
 
 /// Meshes of the complete shape, the fractured part and the restoration, in one frame.
@@ -1174,9 +1207,16 @@ pub fn fracture_solid(
     config: &FractureConfig,
     seed: u64,
 ) -> Result<FractureOutput, FractureError> {
-    let fracture = fracture(complete, config, seed)?;
-    let grid = meshing_grid(&complete.bounds(), config.resolution);
-    let meshes = mesh_parts(complete, &fracture.tool, &grid);
+    config.validate()?;
+    let bounds = checked_bounds(complete)?;
+    let field = NodeField::new(complete, meshing_grid(&bounds, config.resolution));
+    let (fracture, meshes) = if config.connectivity_resolution() == config.resolution {
+        let (fracture, d_tool_near) = search(complete, &bounds, config, seed, &field)?;
+        (fracture, field.meshes(&d_tool_near))
+    } else {
+        let fracture = fracture(complete, config, seed)?;
+        (fracture, field.meshes(&field.tool_values(&fracture.tool)))
+    };
     for (mesh, part) in [
         (&meshes.complete, "complete"),
         (&meshes.fractured, "fractured"),

@@ -659,7 +659,6 @@ mod tests {
     fn small_config(samples: usize) -> FractureConfig {
         FractureConfig {
             resolution: 48,
-            connectivity_resolution: 32,
             volume_points: 8000,
             samples,
             ..FractureConfig::DATASET_2

@@ -241,11 +241,8 @@ mod tests {
         indices: &[u32],
     ) -> (shapemend_status, *mut shapemend_mesh) {
         let mut out = null_mut();
-        let count = if stride == 0 {
-            xyz.len() / 3
-        } else {
-            xyz.len() * 4 / stride
-        };
+        let bytes_per_vertex = if stride == 0 { 12 } else { stride };
+        let count = xyz.len() * 4 / bytes_per_vertex;
         let status = unsafe {
             shapemend_mesh_from_arrays(
                 xyz.as_ptr(),

@@ -99,6 +99,14 @@ impl Solid for Nothing {
     }
 }
 
+/// A preset with a 64³ one-piece grid: the search tests exercise the search, not the resolution.
+fn quick(preset: FractureConfig) -> FractureConfig {
+    FractureConfig {
+        resolution: 64,
+        ..preset
+    }
+}
+
 fn unit_ball() -> Ball {
     Ball {
         centre: Vec3::ZERO,
@@ -149,7 +157,10 @@ fn independent_fraction(complete: &dyn Solid, fracture: &Fracture, seed: u64) ->
 fn removed_fraction_lies_in_range_for_both_datasets() {
     let ball = unit_ball();
     let cuboid = flat_box();
-    for config in [FractureConfig::DATASET_1, FractureConfig::DATASET_2] {
+    for config in [
+        quick(FractureConfig::DATASET_1),
+        quick(FractureConfig::DATASET_2),
+    ] {
         let (lo, hi) = (
             f64::from(*config.removed.start()),
             f64::from(*config.removed.end()),
@@ -188,24 +199,30 @@ fn removed_fraction_lies_in_range_for_both_datasets() {
 }
 
 #[test]
-fn restoration_is_one_piece_on_a_finer_independent_grid() {
+fn restoration_is_one_piece_on_its_mesh_and_on_an_independent_grid() {
     let ball = unit_ball();
     let cuboid = flat_box();
     for seed in 0..6u64 {
         let solid: &dyn Solid = if seed % 2 == 0 { &ball } else { &cuboid };
-        let config = if seed < 3 {
+        let preset = if seed < 3 {
             FractureConfig::DATASET_1
         } else {
             FractureConfig::DATASET_2
         };
-        let fracture = fracture(solid, &config, seed).unwrap();
-        // 96 voxels with another phase than the search's 64: a different sampling of R.
-        let voxels = VoxelGrid::new(solid, &solid.bounds(), 96);
+        let config = FractureConfig {
+            resolution: 64,
+            samples: 3000,
+            ..preset
+        };
+        let out = fracture_solid(solid, &config, seed).unwrap();
         assert_eq!(
-            voxels.restoration_pieces(&fracture.tool, usize::MAX),
-            1,
-            "seed {seed}"
+            out.summary.restoration.components, 1,
+            "seed {seed}: R's mesh"
         );
+        // 97 nodes, another lattice than the search's: a different sampling of the same R.
+        let field = NodeField::new(solid, meshing_grid(&solid.bounds(), 97));
+        let pieces = field.restoration_pieces(&field.tool_values(&out.fracture.tool), usize::MAX);
+        assert_eq!(pieces, 1, "seed {seed}");
     }
 }
 
@@ -235,7 +252,7 @@ fn pieces_are_counted_with_six_connectivity_and_no_speck_is_ignored() {
 fn a_comb_cannot_lose_half_its_volume_in_one_piece() {
     let config = FractureConfig {
         max_attempts: 6,
-        ..FractureConfig::DATASET_2
+        ..quick(FractureConfig::DATASET_2)
     };
     match fracture(&Comb, &config, 3) {
         Err(FractureError::NoValidFracture {
@@ -254,7 +271,7 @@ fn a_comb_cannot_lose_half_its_volume_in_one_piece() {
     }
     // A small removal from the same comb can stay inside one plate region and succeed or fail,
     // but never panics and never returns a fraction outside the range.
-    if let Ok(f) = fracture(&Comb, &FractureConfig::DATASET_1, 3) {
+    if let Ok(f) = fracture(&Comb, &quick(FractureConfig::DATASET_1), 3) {
         assert!((0.05..=0.20).contains(&f.removed_fraction));
     }
 }
@@ -262,7 +279,7 @@ fn a_comb_cannot_lose_half_its_volume_in_one_piece() {
 #[test]
 fn fractures_are_deterministic_across_thread_counts_and_differ_between_seeds() {
     let ball = unit_ball();
-    let config = FractureConfig::DATASET_1;
+    let config = quick(FractureConfig::DATASET_1);
     let a = fracture(&ball, &config, 42).unwrap();
     let b = fracture(&ball, &config, 42).unwrap();
     assert_eq!(a, b);
@@ -288,13 +305,13 @@ fn tool_field_respects_its_lipschitz_bound_and_stays_in_its_bounds() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     for seed in 0..6 {
         let config = if seed % 2 == 0 {
-            FractureConfig::DATASET_1
+            quick(FractureConfig::DATASET_1)
         } else {
             FractureConfig {
                 box_probability: 1.0,
                 cubic_warp: 0.25..=0.25,
                 noise_amplitude: 0.08..=0.08,
-                ..FractureConfig::DATASET_2
+                ..quick(FractureConfig::DATASET_2)
             }
         };
         let tool = fracture(&ball, &config, seed).unwrap().tool;
@@ -348,7 +365,7 @@ fn tool_field_respects_its_lipschitz_bound_and_stays_in_its_bounds() {
 #[test]
 fn part_fields_agree_with_part_occupancy() {
     let cuboid = flat_box();
-    let fracture = fracture(&cuboid, &FractureConfig::DATASET_2, 9).unwrap();
+    let fracture = fracture(&cuboid, &quick(FractureConfig::DATASET_2), 9).unwrap();
     let points = uniform_in(&cuboid.bounds(), 20_000, 77);
     for kind in [
         PartKind::Fractured,
@@ -373,7 +390,7 @@ fn part_fields_agree_with_part_occupancy() {
 
 #[test]
 fn a_fracture_survives_json_bit_for_bit() {
-    let fracture = fracture(&unit_ball(), &FractureConfig::DATASET_1, 11).unwrap();
+    let fracture = fracture(&unit_ball(), &quick(FractureConfig::DATASET_1), 11).unwrap();
     let json = serde_json::to_string(&fracture).unwrap();
     let back: Fracture = serde_json::from_str(&json).unwrap();
     assert_eq!(back, fracture);
@@ -513,7 +530,6 @@ fn fracture_mesh_returns_meshes_and_samples_in_the_input_frame() {
     let mesh = ball_mesh(centre, radius);
     let config = FractureConfig {
         resolution: 48,
-        connectivity_resolution: 32,
         volume_points: 8000,
         samples: 6000,
         ..FractureConfig::DATASET_1

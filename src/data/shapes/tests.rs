@@ -561,21 +561,26 @@ fn query_speed() {
             ns = ns.min(spent / (shapes.len() * points.len()) as f64);
         }
         println!("{class}: {ns:.0} ns per query (single thread; checksum {sum:.1})");
+        assert!(ns < 1000.0, "{class}: {ns:.0} ns per query");
     }
 }
 
-/// How often each discrete variant is drawn over 200 seeds (prints a table).
+/// Every discrete variant value (and handle, slat and flute count) is drawn in a fair share of
+/// 200 seeds: at least 5 % (prints the table with `--nocapture`).
 #[test]
-#[ignore = "statistics; run by hand with --nocapture"]
-fn variant_histogram() {
+fn variants_are_drawn_in_fair_shares() {
     for class in ShapeClass::ALL {
         let mut counts: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
         for seed in 0..200 {
             let Value::Object(map) = ProceduralShape::generate(class, seed).parameters() else {
-                continue;
+                panic!("parameters of {class} are not an object");
             };
             for (k, v) in map {
-                if v.is_string() || k.ends_with("count") || k == "handles" || k == "back_parts" {
+                if (v.is_string() && k != "class")
+                    || k.ends_with("count")
+                    || k == "handles"
+                    || k == "back_parts"
+                {
                     *counts
                         .entry(k)
                         .or_default()
@@ -585,24 +590,17 @@ fn variant_histogram() {
             }
         }
         println!("{class}: {counts:?}");
+        for (name, values) in &counts {
+            assert!(
+                values.len() >= 2,
+                "{class}: {name} never varies: {values:?}"
+            );
+            for (value, &n) in values {
+                assert!(
+                    n >= 10,
+                    "{class}: {name} = {value} drawn only {n} times in 200"
+                );
+            }
+        }
     }
-}
-
-#[test]
-#[ignore = "debugging aid"]
-fn debug_one() {
-    let class: ShapeClass = std::env::var("SHAPE_CLASS")
-        .unwrap_or("mug".into())
-        .parse()
-        .unwrap();
-    let seed: u64 = std::env::var("SHAPE_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0);
-    let shape = ProceduralShape::generate(class, seed);
-    println!(
-        "{}",
-        serde_json::to_string_pretty(&shape.parameters()).unwrap()
-    );
-    println!("{:#?}", shape.geometry);
 }

@@ -4,8 +4,8 @@ use glam::Vec3;
 
 use crate::geometry::mesh::Aabb;
 
-/// Leaves never hold more triangles than this (unless a node cannot be split at all, which the
-/// object-median fallback rules out).
+/// Leaves never hold more triangles than this: larger ranges are always split, by SAH where a
+/// plane separates their centroids and at the object median otherwise.
 pub(super) const MAX_LEAF_TRIANGLES: usize = 8;
 
 /// Ranges this small become leaves without evaluating splits.
@@ -25,8 +25,8 @@ const SAH_DEPTH_LIMIT: usize = 64;
 pub(super) const STACK_CAPACITY: usize = SAH_DEPTH_LIMIT + 34;
 
 /// Node of the flat hierarchy. Every node covers the contiguous triangle range
-/// `first..first + count` of the reordered triangle array, so moments of inner nodes are
-/// computed from the same slice as their leaves.
+/// `first..first + count` of the reordered triangle array, and children always come after their
+/// parent in the node array (the moments are accumulated bottom-up by walking it backwards).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Node {
     /// Box around the node's triangles.
@@ -116,7 +116,7 @@ impl Bvh {
             })
             .collect();
 
-        let mut nodes = Vec::with_capacity(2 * items.len() / MAX_LEAF_TRIANGLES.min(4) + 1);
+        let mut nodes = Vec::new();
         nodes.push(Node {
             bounds: Aabb::EMPTY,
             first: 0,

@@ -7,17 +7,19 @@
 //! the moments `S = ∫ y nᵀ`, `M_k = ∫ y⊗y n_k`, `Q_k = ∫ y⊗y⊗y n_k` and `R_k = ∫ y^⊗4 n_k`.
 //!
 //! Barill et al. stop after `M`, leaving an `O(|r|⁻⁵)` remainder. At their opening distance (β = 2)
-//! that costs far more than the brief's 1e-3: the module tests measured a worst |fast − exact| of
-//! 5e-3 on an icosphere and 1.3e-2 on a 30k-triangle mug. Adding `Q` alone does not fix it: for a
-//! cap seen from its concave side it overshoots where the next, "face-on" `R` term is what is
-//! missing. With `R` too the remainder is `O(|r|⁻⁷)` and the worst error at β = 2.5 is below 4e-4
-//! on every test mesh, at about half the cost of the β ≈ 4 the shorter series would need.
+//! that misses the brief's 1e-3 by far: the module tests measured a worst |fast − exact| of 5e-3
+//! on an icosphere and 1.3e-2 on a 30k-triangle mug, and reaching 1e-3 on the mug took β ≈ 5
+//! (25 µs per query against 7.5 µs now). Adding `Q` alone does not fix it: for a cap seen from its
+//! concave side that term overshoots, and the next, "face-on" `R` term is what is missing. With `R`
+//! too the remainder is `O(|r|⁻⁷)` and the worst error at β = 2.5 is about 4e-4 on every test mesh.
 //!
 //! For flat triangles every moment is an exact integral: second and third moments from the
 //! corners in closed form, fourth moments from a six-point rule exact to degree 4, all in `f64`.
-//! The derivatives of `1/|r|` are polynomials in `r` over odd powers of `|r|`; grouping by those
-//! powers folds every tensor contraction into one polynomial per power and degree, so evaluating
-//! a node is a few dot products with the monomials of `r`.
+//! Leaves take them from their triangles and inner nodes shift and add their children's. The
+//! derivatives of `1/|r|` are polynomials in `r` over odd powers of `|r|`; multiplying each
+//! order's lower-degree parts by powers of `|r|²` makes it one homogeneous polynomial `H_d(r)` over
+//! `|r|^(2d+1)`, so a node's value is five dot products with the monomials of `r`, summed by
+//! Horner's rule in `1/|r|²`.
 
 use std::ops::{Add, AddAssign, Mul};
 
@@ -327,7 +329,22 @@ impl Moments {
         self.terms[term_index(indices)][k]
     }
 
-    /// The series' coefficients: each moment contracted with `−(1/m!) ∂^{m+1}(1/|r|)`.
+    /// The series' coefficients: each moment contracted with `−(1/m!) ∂^m ∂_k (1/|r|)`.
+    ///
+    /// Written out with `r = centre − q` (so `Ω ≈ Σ` of the lines below):
+    /// - `N`: `N·r/|r|³`;
+    /// - `S`: `tr S/|r|³ − 3 rᵀSr/|r|⁵`;
+    /// - `M`: `−(3/2)(2u + v)·r/|r|⁵ + (15/2) Σ_k r_k rᵀM_k r/|r|⁷`, with `u_i = Σ_j M_j,ij` and
+    ///   `v_k = tr M_k`;
+    /// - `Q`: `−½(tr A + 2 tr B)/|r|⁵ + (15/2) rᵀ(A + B)r/|r|⁷ − (35/2) Σ_k r_k Q_k[r,r,r]/|r|⁹`,
+    ///   with `A_lk = Σ_i Q_k,iil` and `B_jl = Σ_i Q_i,ijl`;
+    /// - `R`: `(5/8)(3U₁ + 12U₂)·r/|r|⁷ − (35/8)(6T₁ + 4T₂)/|r|⁹ + (315/8) Σ_k r_k R_k[r,r,r,r]/|r|¹¹`,
+    ///   with `U₁ = ∫|y|⁴n`, `U₂ = ∫|y|²(y·n)y`, `T₁ = Σ R_k,iilm r_l r_m r_k` and
+    ///   `T₂ = Σ R_x,ijlx r_i r_j r_l`.
+    ///
+    /// They follow from `∂^n(1/|r|) = Σ_j c_{n,j} (δ^⊗j ⊗ r^⊗(n−2j))/|r|^(2n−2j+1)` (symmetrised,
+    /// `c = −1, 3, −15, 105, −945` for the pure `r` part of n = 1..5) contracted with each moment;
+    /// the module test `expansion_matches_the_series_through_the_fifth_term` checks them.
     fn coefficients(&self) -> Coefficients<f64> {
         let s_at = |j: usize, k: usize| self.terms[term_index(&[j])][k];
         let m_at = |k: usize, i: usize, j: usize| self.at(k, &[i, j]);

@@ -6,8 +6,9 @@
 //! 1 inside a closed outward-oriented mesh, 0 outside, and a smooth, meaningful value in between
 //! for open, self-intersecting, multi-part or inconsistently oriented meshes, which is why it is
 //! the one inside test every stage uses. Each BVH node stores the Taylor moments of its triangles
-//! about their area-weighted centroid; a node whose centroid is more than β times its radius away
-//! is summed from the expansion, nearer nodes are opened, and leaves are summed exactly.
+//! about their area-weighted centroid (through the fourth, two more than the paper: see the
+//! `expansion` module for why); a node whose centroid is more than β times its radius away is
+//! summed from the expansion, nearer nodes are opened, and leaves are summed exactly.
 
 mod bvh;
 mod expansion;
@@ -28,8 +29,9 @@ use super::mesh::{Aabb, Mesh};
 use super::{Occupancy, Solid};
 
 /// Default opening parameter β: a node is summed from its expansion when the query is farther
-/// than β times the node's radius from its centroid. Barill et al. use 2; 2.5 with the longer
-/// series of [`expansion`] keeps the worst |fast − exact| on the test meshes below 4e-4.
+/// than β times the node's radius from its centroid. Barill et al. use 2 with a three-moment
+/// series; with the five-moment one used here, 2.5 keeps the worst |fast − exact| measured in and
+/// around the test meshes (near-surface points included) at about 4e-4, inside the 1e-3 budget.
 pub const DEFAULT_BETA: f32 = 2.5;
 
 /// Batched queries hand rayon at least this many points per task, so scheduling costs stay small

@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::bvh::MAX_LEAF_TRIANGLES;
 use super::expansion::Coefficients;
-use super::triangle::{closest_point_on_triangle, solid_angle_f64};
+use super::triangle::{atan2, closest_point_on_triangle, solid_angle_f64};
 use super::*;
 use crate::geometry::mesh::tests::unit_cube;
 
@@ -421,6 +421,41 @@ fn closest_point_on_triangle_regions() {
     assert!(got.distance(Vec3::new(1.5, 0.0, 0.0)) < 1e-6, "{got}");
     let point = [Vec3::ONE; 3];
     assert_eq!(closest_point_on_triangle(Vec3::ZERO, &point), Vec3::ONE);
+}
+
+#[test]
+fn fast_arctangent_matches_the_library() {
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let mut worst = 0.0f64;
+    for _ in 0..200_000 {
+        let mut draw = || {
+            let magnitude = 10f32.powf(rng.random_range(-6.0..6.0));
+            if rng.random::<bool>() {
+                magnitude
+            } else {
+                -magnitude
+            }
+        };
+        let (y, x) = (draw(), draw());
+        let error = (f64::from(atan2(y, x)) - f64::from(y).atan2(f64::from(x))).abs();
+        worst = worst.max(error);
+    }
+    assert!(worst < 4e-7, "worst {worst}");
+    for (y, x) in [
+        (1.0f32, 0.0f32),
+        (-1.0, 0.0),
+        (1.0, -0.0),
+        (2.0, -1e-30),
+        (-3.0, -1e30),
+    ] {
+        let error = (atan2(y, x) - y.atan2(x)).abs();
+        assert!(
+            error < 4e-7,
+            "atan2({y}, {x}): {} vs {}",
+            atan2(y, x),
+            y.atan2(x)
+        );
+    }
 }
 
 #[test]

@@ -19,7 +19,36 @@ pub(super) fn solid_angle(q: Vec3, [a, b, c]: &[Vec3; 3]) -> f32 {
     }
     let (la, lb, lc) = (a.length(), b.length(), c.length());
     let denominator = la * lb * lc + a.dot(b) * lc + a.dot(c) * lb + b.dot(c) * la;
-    2.0 * numerator.atan2(denominator)
+    2.0 * atan2(numerator, denominator)
+}
+
+/// `y.atan2(x)` to about 2 ulp (2.4e-7 rad), some 3× faster than the library's: Cephes'
+/// single-precision arctangent of `|y/x|`, range-reduced to at most tan(π/8) and a degree-9 odd
+/// polynomial, then placed in its quadrant. The leaves' exact sums spend most of their time here.
+/// `y = ±0` is never passed (the caller returns first), so the signs of zero that separate ±π on
+/// the negative x axis do not matter.
+#[inline]
+pub(super) fn atan2(y: f32, x: f32) -> f32 {
+    use std::f32::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    let t = (y / x).abs();
+    let (base, reduced) = if t > 2.414_213_6 {
+        // tan(3π/8) < t: atan t = π/2 − atan(1/t). Also catches t = ∞ (x = ±0).
+        (FRAC_PI_2, -1.0 / t)
+    } else if t > 0.414_213_57 {
+        // tan(π/8) < t: atan t = π/4 + atan((t − 1)/(t + 1)).
+        (FRAC_PI_4, (t - 1.0) / (t + 1.0))
+    } else {
+        (0.0, t)
+    };
+    let z = reduced * reduced;
+    let odd = ((8.053_744_5e-2 * z - 1.387_768_6e-1) * z + 1.997_771_1e-1) * z - 3.333_295e-1;
+    let first_quadrant = base + odd * z * reduced + reduced;
+    let magnitude = if x.is_sign_positive() {
+        first_quadrant
+    } else {
+        PI - first_quadrant
+    };
+    magnitude.copysign(y)
 }
 
 /// [`solid_angle`] in double precision, for the brute-force reference evaluation.
