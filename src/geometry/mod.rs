@@ -45,7 +45,10 @@ pub trait Solid: Occupancy {
     /// Signed values for many points; implementations may override this with a batched query.
     fn signed_distances(&self, points: &[Vec3]) -> Vec<f32> {
         use rayon::prelude::*;
-        points.par_iter().map(|&p| self.signed_distance(p)).collect()
+        points
+            .par_iter()
+            .map(|&p| self.signed_distance(p))
+            .collect()
     }
 
     /// A box that holds the whole solid.
