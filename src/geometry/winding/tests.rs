@@ -17,7 +17,7 @@ const FAST_VS_EXACT: f32 = 1e-3;
 
 /// A sphere of `radius` around `center`: an icosahedron subdivided `subdivisions` times, every
 /// vertex projected onto the sphere, outward triangles.
-pub(super) fn icosphere(subdivisions: u32, radius: f32, center: Vec3) -> Mesh {
+fn icosphere(subdivisions: u32, radius: f32, center: Vec3) -> Mesh {
     let t = (1.0 + 5.0f32.sqrt()) / 2.0;
     let mut positions: Vec<Vec3> = [
         [-1.0, t, 0.0],
