@@ -8,6 +8,11 @@
 //! model frame of METHOD.md §1: box centred at the origin, longest side exactly 1, base at
 //! `y = bounds().min.y`.
 //!
+//! To look at them without a binary, `cargo test --lib data::shapes -- --ignored write_previews`
+//! writes an STL mesh (128 nodes), two ray-marched PGM views and the parameters (JSON) of the
+//! first seeds of every class into `target/shape-previews/` (`SHAPE_PREVIEWS=N` seeds per class);
+//! `stress_many_seeds` runs every test check on `SHAPE_STRESS_SEEDS` seeds per class.
+//!
 //! ```
 //! use shapemend::data::shapes::{ProceduralShape, ShapeClass};
 //! use shapemend::geometry::{Occupancy, Solid};
@@ -201,8 +206,8 @@ impl ProceduralShape {
         mesh_solid(self, &self.mesh_grid(nodes_per_axis))
     }
 
-    /// The grid [`ProceduralShape::mesh`] samples: the bounds grown by
-    /// [`MESH_MARGIN_CELLS`] cells on every side, `nodes_per_axis` nodes on the longest side.
+    /// The grid [`ProceduralShape::mesh`] samples: the bounds grown by two cells on every side,
+    /// `nodes_per_axis` nodes on the longest side.
     pub fn mesh_grid(&self, nodes_per_axis: usize) -> GridSpec {
         let cells = (nodes_per_axis.max(2 * MESH_MARGIN_CELLS as usize + 3) - 1) as f32;
         let spacing = self.bounds.longest_side() / (cells - 2.0 * MESH_MARGIN_CELLS);

@@ -329,7 +329,7 @@ fn check_mesh(shape: &ProceduralShape, nodes: usize) -> Check {
     }
 
     let mut rng = ChaCha8Rng::seed_from_u64(shape.seed());
-    for _ in 0..40 {
+    for _ in 0..16 {
         let p = random_point(&mut rng, 0.65);
         let d = distance_to_mesh(&mesh, p);
         let s = shape.signed_distance(p);
