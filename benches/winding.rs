@@ -29,32 +29,7 @@ fn real_mesh() -> Option<Mesh> {
         "/../shared/data/real-meshes"
     ))
     .join(REAL_MESH);
-    let options = tobj::LoadOptions {
-        triangulate: true,
-        single_index: true,
-        ..Default::default()
-    };
-    let (models, _) = tobj::load_obj(&path, &options).ok()?;
-    let mut mesh = Mesh::default();
-    for model in models {
-        let part = Mesh::new(
-            model
-                .mesh
-                .positions
-                .chunks_exact(3)
-                .map(|p| [p[0], p[1], p[2]])
-                .collect(),
-            model
-                .mesh
-                .indices
-                .chunks_exact(3)
-                .map(|t| [t[0], t[1], t[2]])
-                .collect(),
-        )
-        .ok()?;
-        mesh.append(&part);
-    }
-    Some(mesh)
+    shapemend::geometry::io::read_mesh(&path).ok()
 }
 
 /// A closed torus of `2 · around · tube` triangles.

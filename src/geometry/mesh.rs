@@ -447,6 +447,52 @@ impl Mesh {
         }
     }
 
+    /// A sphere of `radius` around `centre`: an icosahedron subdivided `subdivisions` times
+    /// (20·4^subdivisions outward triangles), every vertex pushed onto the sphere. A closed,
+    /// welded test and benchmark mesh.
+    pub fn icosphere(centre: Vec3, radius: f32, subdivisions: u32) -> Mesh {
+        let t = (1.0 + 5.0f32.sqrt()) / 2.0;
+        #[rustfmt::skip]
+        let corners = [
+            [-1.0, t, 0.0], [1.0, t, 0.0], [-1.0, -t, 0.0], [1.0, -t, 0.0],
+            [0.0, -1.0, t], [0.0, 1.0, t], [0.0, -1.0, -t], [0.0, 1.0, -t],
+            [t, 0.0, -1.0], [t, 0.0, 1.0], [-t, 0.0, -1.0], [-t, 0.0, 1.0],
+        ];
+        let mut positions: Vec<Vec3> = corners.map(|p| Vec3::from(p).normalize()).to_vec();
+        #[rustfmt::skip]
+        let mut triangles: Vec<[u32; 3]> = vec![
+            [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
+            [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
+            [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+            [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+        ];
+        for _ in 0..subdivisions {
+            let mut midpoints: HashMap<(u32, u32), u32> = HashMap::new();
+            let mut midpoint = |a: u32, b: u32, positions: &mut Vec<Vec3>| -> u32 {
+                *midpoints.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                    positions.push((positions[a as usize] + positions[b as usize]).normalize());
+                    (positions.len() - 1) as u32
+                })
+            };
+            triangles = triangles
+                .iter()
+                .flat_map(|&[a, b, c]| {
+                    let ab = midpoint(a, b, &mut positions);
+                    let bc = midpoint(b, c, &mut positions);
+                    let ca = midpoint(c, a, &mut positions);
+                    [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
+                })
+                .collect();
+        }
+        Mesh {
+            positions: positions
+                .iter()
+                .map(|&p| (centre + radius * p).to_array())
+                .collect(),
+            triangles,
+        }
+    }
+
     /// Flat `x, y, z, x, y, z, ...` coordinates, as the C API passes them.
     pub fn flat_positions(&self) -> &[f32] {
         self.positions.as_flattened()
@@ -570,6 +616,15 @@ pub(crate) mod tests {
             Mesh::new(vec![[0.0; 3]; 2], vec![[0, 1, 2]]),
             Err(MeshError::IndexOutOfRange { index: 2, .. })
         ));
+    }
+
+    #[test]
+    fn icosphere_is_a_closed_outward_sphere() {
+        let sphere = Mesh::icosphere(Vec3::new(1.0, 2.0, 3.0), 0.3, 3);
+        assert_eq!(sphere.triangles.len(), 20 * 64);
+        assert!(sphere.topology().is_watertight());
+        let exact = 4.0 / 3.0 * std::f64::consts::PI * 0.3f64.powi(3);
+        assert!((sphere.volume() / exact - 1.0).abs() < 0.01);
     }
 
     #[test]

@@ -862,7 +862,7 @@ mod tests {
 
     #[test]
     fn offsets_move_a_sphere_surface_by_the_distance() {
-        let sphere = icosphere(Vec3::new(0.02, -0.01, 0.03), 0.3, 4);
+        let sphere = Mesh::icosphere(Vec3::new(0.02, -0.01, 0.03), 0.3, 4);
         assert!((equivalent_radius(&sphere) - 0.3).abs() < 0.001);
         for (distance, radius) in [(-0.02, 0.28), (0.02, 0.32)] {
             let offset = offset_solid_mesh(&sphere, distance, 64).unwrap();
@@ -974,64 +974,11 @@ mod tests {
         }
     }
 
-    /// A sphere mesh: an icosahedron subdivided `levels` times, vertices pushed onto the sphere.
-    fn icosphere(centre: Vec3, radius: f32, levels: usize) -> Mesh {
-        let t = (1.0 + 5.0f32.sqrt()) / 2.0;
-        #[rustfmt::skip]
-        let corners = [
-            [-1.0, t, 0.0], [1.0, t, 0.0], [-1.0, -t, 0.0], [1.0, -t, 0.0],
-            [0.0, -1.0, t], [0.0, 1.0, t], [0.0, -1.0, -t], [0.0, 1.0, -t],
-            [t, 0.0, -1.0], [t, 0.0, 1.0], [-t, 0.0, -1.0], [-t, 0.0, 1.0],
-        ];
-        let mut positions: Vec<Vec3> = corners.map(|p| Vec3::from(p).normalize()).to_vec();
-        #[rustfmt::skip]
-        let mut triangles: Vec<[u32; 3]> = vec![
-            [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
-            [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
-            [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
-            [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
-        ];
-        for _ in 0..levels {
-            let mut midpoints = std::collections::HashMap::new();
-            let mut midpoint = |a: u32, b: u32, positions: &mut Vec<Vec3>| -> u32 {
-                *midpoints.entry((a.min(b), a.max(b))).or_insert_with(|| {
-                    let m = (positions[a as usize] + positions[b as usize]).normalize();
-                    positions.push(m);
-                    (positions.len() - 1) as u32
-                })
-            };
-            triangles = triangles
-                .iter()
-                .flat_map(|&[a, b, c]| {
-                    let ab = midpoint(a, b, &mut positions);
-                    let bc = midpoint(b, c, &mut positions);
-                    let ca = midpoint(c, a, &mut positions);
-                    [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
-                })
-                .collect();
-        }
-        Mesh {
-            positions: positions
-                .iter()
-                .map(|&p| (centre + radius * p).to_array())
-                .collect(),
-            triangles,
-        }
-    }
-
-    #[test]
-    fn icosphere_is_a_closed_outward_sphere() {
-        let sphere = icosphere(Vec3::ZERO, 0.3, 3);
-        assert!(sphere.topology().is_watertight());
-        let exact = 4.0 / 3.0 * std::f64::consts::PI * 0.3f64.powi(3);
-        assert!((sphere.volume() / exact - 1.0).abs() < 0.01);
-    }
-
     #[test]
     fn largest_components_drops_specks_and_keeps_voids() {
-        let body = icosphere(Vec3::ZERO, 0.3, 2);
-        let speck = icosphere(Vec3::new(0.5, 0.0, 0.0), 0.05, 1);
-        let void = icosphere(Vec3::ZERO, 0.2, 2).flipped();
+        let body = Mesh::icosphere(Vec3::ZERO, 0.3, 2);
+        let speck = Mesh::icosphere(Vec3::new(0.5, 0.0, 0.0), 0.05, 1);
+        let void = Mesh::icosphere(Vec3::ZERO, 0.2, 2).flipped();
         let mut mesh = body.clone();
         mesh.append(&speck);
         mesh.append(&void);

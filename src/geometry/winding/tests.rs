@@ -1,4 +1,3 @@
-use std::collections::HashMap;
 use std::f32::consts::{PI, TAU};
 use std::path::Path;
 
@@ -15,73 +14,6 @@ use crate::geometry::mesh::tests::unit_cube;
 /// Largest |fast − exact| accepted anywhere, the brief's bound.
 const FAST_VS_EXACT: f32 = 1e-3;
 
-/// A sphere of `radius` around `center`: an icosahedron subdivided `subdivisions` times, every
-/// vertex projected onto the sphere, outward triangles.
-fn icosphere(subdivisions: u32, radius: f32, center: Vec3) -> Mesh {
-    let t = (1.0 + 5.0f32.sqrt()) / 2.0;
-    let mut positions: Vec<Vec3> = [
-        [-1.0, t, 0.0],
-        [1.0, t, 0.0],
-        [-1.0, -t, 0.0],
-        [1.0, -t, 0.0],
-        [0.0, -1.0, t],
-        [0.0, 1.0, t],
-        [0.0, -1.0, -t],
-        [0.0, 1.0, -t],
-        [t, 0.0, -1.0],
-        [t, 0.0, 1.0],
-        [-t, 0.0, -1.0],
-        [-t, 0.0, 1.0],
-    ]
-    .into_iter()
-    .map(|p| Vec3::from(p).normalize())
-    .collect();
-    let mut triangles: Vec<[u32; 3]> = vec![
-        [0, 11, 5],
-        [0, 5, 1],
-        [0, 1, 7],
-        [0, 7, 10],
-        [0, 10, 11],
-        [1, 5, 9],
-        [5, 11, 4],
-        [11, 10, 2],
-        [10, 7, 6],
-        [7, 1, 8],
-        [3, 9, 4],
-        [3, 4, 2],
-        [3, 2, 6],
-        [3, 6, 8],
-        [3, 8, 9],
-        [4, 9, 5],
-        [2, 4, 11],
-        [6, 2, 10],
-        [8, 6, 7],
-        [9, 8, 1],
-    ];
-    for _ in 0..subdivisions {
-        let mut midpoints: HashMap<(u32, u32), u32> = HashMap::new();
-        let mut midpoint = |a: u32, b: u32, positions: &mut Vec<Vec3>| {
-            *midpoints.entry((a.min(b), a.max(b))).or_insert_with(|| {
-                positions.push((positions[a as usize] + positions[b as usize]).normalize());
-                (positions.len() - 1) as u32
-            })
-        };
-        triangles = triangles
-            .iter()
-            .flat_map(|&[a, b, c]| {
-                let ab = midpoint(a, b, &mut positions);
-                let bc = midpoint(b, c, &mut positions);
-                let ca = midpoint(c, a, &mut positions);
-                [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
-            })
-            .collect();
-    }
-    let positions = positions
-        .iter()
-        .map(|&p| (center + p * radius).to_array())
-        .collect();
-    Mesh::new(positions, triangles).unwrap()
-}
 
 /// The upper half (z ≥ 0) of the unit sphere, open along the equator, outward triangles.
 fn hemisphere(rings: u32, segments: u32) -> Mesh {
@@ -229,7 +161,7 @@ fn real_mesh(relative: &str) -> Option<Mesh> {
 
 #[test]
 fn icosahedron_table_is_outward() {
-    let sphere = icosphere(2, 1.0, Vec3::ZERO);
+    let sphere = Mesh::icosphere(Vec3::ZERO, 1.0, 2);
     assert!(sphere.topology().is_watertight());
     assert!(sphere.volume() > 3.9, "volume {}", sphere.volume());
 }
@@ -254,7 +186,7 @@ fn assert_winding(mesh: &Mesh, expected: f32, points: &[Vec3]) {
 
 #[test]
 fn closed_meshes_are_one_inside_and_zero_outside() {
-    let sphere = icosphere(3, 1.0, Vec3::ZERO);
+    let sphere = Mesh::icosphere(Vec3::ZERO, 1.0, 3);
     assert_winding(
         &sphere,
         1.0,
@@ -292,8 +224,8 @@ fn closed_meshes_are_one_inside_and_zero_outside() {
     // The hole and the space above it are outside.
     assert_winding(&ring, 0.0, &[Vec3::ZERO, Vec3::new(0.0, 0.0, 0.5)]);
 
-    let mut pair = icosphere(2, 0.5, Vec3::new(-1.0, 0.0, 0.0));
-    pair.append(&icosphere(2, 0.5, Vec3::new(1.0, 0.0, 0.0)));
+    let mut pair = Mesh::icosphere(Vec3::new(-1.0, 0.0, 0.0), 0.5, 2);
+    pair.append(&Mesh::icosphere(Vec3::new(1.0, 0.0, 0.0), 0.5, 2));
     assert_winding(
         &pair,
         1.0,
@@ -304,11 +236,11 @@ fn closed_meshes_are_one_inside_and_zero_outside() {
 
 #[test]
 fn fast_matches_exact_on_closed_meshes() {
-    assert_fast_matches_exact(&icosphere(4, 1.0, Vec3::ZERO), 3000, 1, "icosphere");
+    assert_fast_matches_exact(&Mesh::icosphere(Vec3::ZERO, 1.0, 4), 3000, 1, "icosphere");
     assert_fast_matches_exact(&unit_cube(), 3000, 2, "cube");
     assert_fast_matches_exact(&torus(1.0, 0.3, 96, 32), 3000, 3, "torus");
-    let mut pair = icosphere(3, 0.5, Vec3::new(-0.6, 0.0, 0.0));
-    pair.append(&icosphere(3, 0.5, Vec3::new(0.6, 0.1, 0.0)));
+    let mut pair = Mesh::icosphere(Vec3::new(-0.6, 0.0, 0.0), 0.5, 3);
+    pair.append(&Mesh::icosphere(Vec3::new(0.6, 0.1, 0.0), 0.5, 3));
     assert_fast_matches_exact(&pair, 3000, 4, "two spheres");
 }
 
@@ -358,7 +290,7 @@ fn flipping_negates_and_duplicating_doubles() {
 
 #[test]
 fn sphere_signed_distance_matches_the_analytic_one() {
-    let sphere = icosphere(4, 1.0, Vec3::ZERO);
+    let sphere = Mesh::icosphere(Vec3::ZERO, 1.0, 4);
     // Every vertex lies on the sphere; the faces sag inward by at most this much.
     let sag = sphere
         .corners()
@@ -543,7 +475,7 @@ fn invalid_indices_and_odd_beta_do_not_panic() {
 
 #[test]
 fn batches_do_not_depend_on_thread_count() {
-    let sphere = icosphere(3, 1.0, Vec3::ZERO);
+    let sphere = Mesh::icosphere(Vec3::ZERO, 1.0, 3);
     let winding = WindingNumber::new(&sphere);
     let points = points_in_and_around(&sphere, 5000, 10);
     let sequential: Vec<f32> = points.iter().map(|&p| winding.winding_number(p)).collect();
@@ -574,7 +506,7 @@ fn batches_do_not_depend_on_thread_count() {
 fn evaluator_is_shareable_and_outlives_its_mesh() {
     fn assert_send_sync_static<T: Send + Sync + 'static>(_: &T) {}
     let winding = {
-        let mesh = icosphere(1, 1.0, Vec3::ZERO);
+        let mesh = Mesh::icosphere(Vec3::ZERO, 1.0, 1);
         WindingNumber::new(&mesh)
     };
     assert_send_sync_static(&winding);
@@ -629,7 +561,7 @@ fn bvh_partitions_the_triangles() {
 #[test]
 fn expansion_matches_the_series_through_the_fifth_term() {
     // A curved, asymmetric patch, so every moment of the expansion is non-zero.
-    let patch: Vec<[Vec3; 3]> = icosphere(2, 1.0, Vec3::ZERO)
+    let patch: Vec<[Vec3; 3]> = Mesh::icosphere(Vec3::ZERO, 1.0, 2)
         .corners()
         .filter(|[a, _, _]| a.z > 0.4 && a.x > -0.2)
         .collect();
@@ -702,7 +634,7 @@ fn shifted_child_moments_match_direct_ones() {
 fn sphere_seen_from_inside_is_well_within_budget() {
     // The five-term series must leave margin on a sphere seen from inside, the case where a
     // four-term one overshoots (see the expansion module's notes).
-    let sphere = icosphere(4, 1.0, Vec3::ZERO);
+    let sphere = Mesh::icosphere(Vec3::ZERO, 1.0, 4);
     let winding = WindingNumber::new(&sphere);
     let points = points_in_and_around(&sphere, 1000, 12);
     let (error, at) = worst_error(&winding, &points);
