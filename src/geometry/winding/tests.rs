@@ -14,7 +14,6 @@ use crate::geometry::mesh::tests::unit_cube;
 /// Largest |fast − exact| accepted anywhere, the brief's bound.
 const FAST_VS_EXACT: f32 = 1e-3;
 
-
 /// The upper half (z ≥ 0) of the unit sphere, open along the equator, outward triangles.
 fn hemisphere(rings: u32, segments: u32) -> Mesh {
     let mut positions = vec![[0.0, 0.0, 1.0]];
