@@ -2,4 +2,5 @@
 
 pub mod extract;
 pub mod fit;
+pub mod job;
 pub mod ttt;

@@ -1,0 +1,789 @@
+//! The restore pipeline as one state machine: input → latent fit → test-time training → meshes.
+//!
+//! A [`RestoreJob`] borrows a loaded model and never changes it (test-time training adapts a
+//! private copy), so one model can serve many jobs. Input arrives in the caller's frame and is
+//! normalised from the fractured part alone; every mesh goes back in the caller's frame. The CLI
+//! and the C API are thin wrappers around this type, which is why its states, errors, stages and
+//! cancellation mirror the C API's (docs/C_API.md).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use glam::Vec3;
+use thiserror::Error;
+
+use super::extract::{
+    ExtractConfig, ExtractError, MAX_RESOLUTION, MIN_OFFSET_RESOLUTION, extract_multires,
+    largest_components, offset_solid_mesh,
+};
+use super::fit::{FitConfig, Latents, ObservedSamples, OptimiseError, Part, fit_latents};
+use super::ttt::{TttConfig, test_time_train};
+use crate::geometry::sampling::{sample_box, sample_near_surface};
+use crate::geometry::transform::MODEL_DOMAIN_HALF_EXTENT;
+use crate::geometry::winding::WindingNumber;
+use crate::geometry::{Aabb, Mesh, Occupancy, Similarity, UpAxis};
+use crate::model::decoder::ShapeDecoder;
+
+/// Share of the mesh samples drawn uniformly in the model domain; the rest lie near the surface.
+const UNIFORM_SAMPLE_SHARE: f64 = 0.2;
+
+/// Standard deviation (model units) of the near-surface samples of a fractured mesh.
+const NEAR_SURFACE_SIGMA: f32 = 0.01;
+
+/// Components of a restoration smaller than this share of the largest one are dropped as specks.
+const MIN_COMPONENT_SHARE: f32 = 0.05;
+
+/// Settings of a job; the defaults are the reference's (those of [`FitConfig`], [`TttConfig`]
+/// and [`ExtractConfig`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RestoreOptions {
+    /// Worker threads for sampling and the clearance offset; 0 uses rayon's global pool (all
+    /// cores). The network evaluations use the model device's own threads, and the meshing
+    /// inside an extraction runs on the global pool because the progress callback (a C
+    /// function pointer with user data, typically) cannot be sent to another pool's threads.
+    pub threads: usize,
+    /// Seed of the samples, the initial codes, the draws and the dropout masks.
+    pub seed: u64,
+    /// Adam iterations of the latent fit.
+    pub infer_iterations: usize,
+    /// Test-time training steps; 0 skips test-time training.
+    pub ttt_iterations: usize,
+    /// Observed points drawn per fit iteration and per test-time training step.
+    pub points_per_iteration: usize,
+    /// Nodes per axis of the extraction grid (also of the clearance offset's grid).
+    pub grid_resolution: usize,
+    /// The caller's up axis.
+    pub up_axis: UpAxis,
+    /// Weight α of the pseudo-label term of test-time training.
+    pub ttt_alpha: f32,
+    /// Offset of the restoration's surface in caller units; negative shrinks it so a printed
+    /// part fits into the break. 0 leaves it as extracted.
+    pub clearance: f32,
+    /// Initial learning rate of the latent fit.
+    pub infer_learning_rate: f64,
+    /// Peak learning rate of test-time training; the rest of its schedule scales with it.
+    pub ttt_learning_rate: f64,
+    /// Points sampled from a fractured mesh (20 % uniform, 80 % near its surface).
+    pub sample_count: usize,
+}
+
+impl Default for RestoreOptions {
+    fn default() -> Self {
+        let fit = FitConfig::default();
+        let ttt = TttConfig::default();
+        let extract = ExtractConfig::default();
+        Self {
+            threads: 0,
+            seed: fit.seed,
+            infer_iterations: fit.iterations,
+            ttt_iterations: ttt.steps,
+            points_per_iteration: fit.points_per_iteration,
+            grid_resolution: extract.resolution,
+            up_axis: UpAxis::default(),
+            ttt_alpha: ttt.alpha,
+            clearance: 0.0,
+            infer_learning_rate: fit.learning_rate,
+            ttt_learning_rate: ttt.peak_lr,
+            sample_count: 500_000,
+        }
+    }
+}
+
+/// A stage of the pipeline, numbered as the C API's `SHAPEMEND_STAGE_*`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Sampling the fractured input (0).
+    Sampling = 0,
+    /// Fitting the latent codes (1).
+    Infer = 1,
+    /// Test-time training (2).
+    Ttt = 2,
+    /// Mesh extraction (3).
+    Extract = 3,
+}
+
+/// One progress report.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// The running stage.
+    pub stage: Stage,
+    /// 0-based index of the step just finished (extraction also reports step 0 before it starts).
+    pub step: usize,
+    /// Steps in this stage.
+    pub total_steps: usize,
+    /// Loss of the step; NaN where the stage has none.
+    pub loss: f32,
+}
+
+/// Progress callback; returning `false` cancels the job.
+pub type ProgressFn<'a> = dyn FnMut(&Progress) -> bool + 'a;
+
+/// Wall-clock time spent in each stage by the latest call that ran it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StageTimings {
+    /// Normalising and sampling the input.
+    pub sampling: Duration,
+    /// The latent fit.
+    pub infer: Duration,
+    /// Test-time training.
+    pub ttt: Duration,
+    /// The latest extraction.
+    pub extract: Duration,
+}
+
+/// Why a job call failed.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum JobError {
+    /// The call came out of order (no input yet, or extract/ttt before infer).
+    #[error("call out of order: {0}")]
+    BadState(&'static str),
+    /// The input or a setting cannot be used.
+    #[error("invalid input: {0}")]
+    InvalidInput(String),
+    /// The progress callback or the cancel flag stopped the job.
+    #[error("cancelled")]
+    Cancelled,
+    /// The operation produced nothing (e.g. no surface).
+    #[error("the result is empty")]
+    EmptyResult,
+    /// The latent fit or test-time training failed.
+    #[error(transparent)]
+    Optimise(OptimiseError),
+    /// Extraction or the clearance offset failed.
+    #[error(transparent)]
+    Extract(ExtractError),
+}
+
+impl From<OptimiseError> for JobError {
+    fn from(error: OptimiseError) -> Self {
+        match error {
+            OptimiseError::Cancelled => Self::Cancelled,
+            other => Self::Optimise(other),
+        }
+    }
+}
+
+impl From<ExtractError> for JobError {
+    fn from(error: ExtractError) -> Self {
+        match error {
+            ExtractError::Cancelled => Self::Cancelled,
+            ExtractError::Empty => Self::EmptyResult,
+            other => Self::Extract(other),
+        }
+    }
+}
+
+/// The fractured input in the model frame and the transform back to the caller's.
+#[derive(Debug, Clone)]
+struct Input {
+    observed: ObservedSamples,
+    frame: Similarity,
+}
+
+/// Where the job stands; each state keeps what the next calls need.
+#[derive(Debug, Default)]
+enum State {
+    /// No input yet.
+    #[default]
+    Empty,
+    /// Input set, nothing fitted.
+    HasInput(Input),
+    /// Codes fitted; `tuned` holds the test-time trained networks and codes once that ran.
+    Inferred {
+        input: Input,
+        fitted: Latents,
+        tuned: Option<Box<(ShapeDecoder, Latents)>>,
+    },
+}
+
+/// One restoration: set the fractured input, [`RestoreJob::run`], then [`RestoreJob::extract`]
+/// the parts wanted.
+#[derive(Debug)]
+pub struct RestoreJob<'m> {
+    model: &'m ShapeDecoder,
+    options: RestoreOptions,
+    state: State,
+    cancel: Arc<AtomicBool>,
+    timings: StageTimings,
+}
+
+impl<'m> RestoreJob<'m> {
+    /// A job without input that will restore with `model` and `options`.
+    pub fn new(model: &'m ShapeDecoder, options: RestoreOptions) -> Self {
+        Self {
+            model,
+            options,
+            state: State::Empty,
+            cancel: Arc::new(AtomicBool::new(false)),
+            timings: StageTimings::default(),
+        }
+    }
+
+    /// The job's settings.
+    pub fn options(&self) -> &RestoreOptions {
+        &self.options
+    }
+
+    /// The flag that cancels the job from anywhere (another thread included): set it to `true`
+    /// and the running stage stops after its current step. It stays set, and every stage
+    /// refuses to start, until the next [`RestoreJob::infer`] or [`RestoreJob::run`] clears it.
+    pub fn cancel_flag(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.cancel)
+    }
+
+    /// Time spent in each stage.
+    pub fn timings(&self) -> &StageTimings {
+        &self.timings
+    }
+
+    /// True once codes have been fitted to the current input.
+    pub fn is_inferred(&self) -> bool {
+        matches!(self.state, State::Inferred { .. })
+    }
+
+    /// Sets the fractured part as a closed mesh in the caller's frame.
+    ///
+    /// The mesh is normalised ([`Similarity::normalizing_mesh`] with the job's up axis), then
+    /// sampled in the model frame: a fifth of the points uniformly in the model domain, the rest
+    /// near the surface, each labelled by the mesh's winding number. Drops any earlier fit.
+    pub fn set_fractured_mesh(&mut self, mesh: &Mesh) -> Result<(), JobError> {
+        let started = Instant::now();
+        mesh.validate()
+            .map_err(|e| JobError::InvalidInput(format!("fractured mesh: {e}")))?;
+        if mesh.is_empty() {
+            return Err(JobError::InvalidInput("the fractured mesh is empty".into()));
+        }
+        let frame = Similarity::normalizing_mesh(mesh, self.options.up_axis)
+            .ok_or_else(|| JobError::InvalidInput("the fractured mesh has no extent".into()))?;
+        if self.options.sample_count < 2 {
+            return Err(JobError::InvalidInput(
+                "sample_count must be at least 2".into(),
+            ));
+        }
+        let model_mesh = frame.mesh_to_model(mesh);
+        let uniform_count =
+            ((self.options.sample_count as f64 * UNIFORM_SAMPLE_SHARE).round() as usize).max(1);
+        let near_count = self.options.sample_count - uniform_count;
+        let seed = self.options.seed;
+        let observed = self.in_pool(|| {
+            let domain = Aabb::new(
+                Vec3::splat(-MODEL_DOMAIN_HALF_EXTENT),
+                Vec3::splat(MODEL_DOMAIN_HALF_EXTENT),
+            );
+            let mut points = sample_box(domain, uniform_count, seed);
+            points.extend(sample_near_surface(
+                &model_mesh,
+                near_count,
+                NEAR_SURFACE_SIGMA,
+                seed,
+            ));
+            let fractured = WindingNumber::new(&model_mesh).contains_batch(&points);
+            ObservedSamples {
+                points: points.iter().map(|p| p.to_array()).collect(),
+                fractured,
+            }
+        })?;
+        // A flat or inside-out mesh labels no point inside; the fit could not use it.
+        observed
+            .split()
+            .map_err(|e| JobError::InvalidInput(format!("fractured mesh: {e}")))?;
+        self.state = State::HasInput(Input { observed, frame });
+        self.timings.sampling = started.elapsed();
+        Ok(())
+    }
+
+    /// Sets the fractured part as occupancy samples in the caller's frame: `occupancy[i]` in
+    /// `[0, 1]` at `points[i]`, inside F where it exceeds 0.5. Points inside and outside are
+    /// both needed; the frame is normalised from the inside points' box. Drops any earlier fit.
+    pub fn set_fractured_occupancy(
+        &mut self,
+        points: &[Vec3],
+        occupancy: &[f32],
+    ) -> Result<(), JobError> {
+        let started = Instant::now();
+        if points.len() != occupancy.len() {
+            return Err(JobError::InvalidInput(format!(
+                "{} points with {} occupancies",
+                points.len(),
+                occupancy.len()
+            )));
+        }
+        if let Some(i) = points.iter().position(|p| !p.is_finite()) {
+            return Err(JobError::InvalidInput(format!("point {i} is not finite")));
+        }
+        if let Some(i) = occupancy.iter().position(|o| !(0.0..=1.0).contains(o)) {
+            return Err(JobError::InvalidInput(format!(
+                "occupancy {i} ({}) is not in [0, 1]",
+                occupancy[i]
+            )));
+        }
+        let fractured: Vec<bool> = occupancy.iter().map(|&o| o > 0.5).collect();
+        let inside = points
+            .iter()
+            .zip(&fractured)
+            .filter(|(_, inside)| **inside)
+            .map(|(p, _)| *p);
+        let frame = Similarity::normalizing(inside, self.options.up_axis).ok_or_else(|| {
+            JobError::InvalidInput("the inside points have no extent (or there are none)".into())
+        })?;
+        let observed = ObservedSamples {
+            points: points
+                .iter()
+                .map(|&p| frame.to_model(p).to_array())
+                .collect(),
+            fractured,
+        };
+        observed
+            .split()
+            .map_err(|e| JobError::InvalidInput(e.to_string()))?;
+        self.state = State::HasInput(Input { observed, frame });
+        self.timings.sampling = started.elapsed();
+        Ok(())
+    }
+
+    /// Fits the latent codes to the input (dropping an earlier fit and test-time training).
+    /// Clears the cancel flag first. On failure the job is back to "has input".
+    pub fn infer(&mut self, progress: &mut ProgressFn<'_>) -> Result<(), JobError> {
+        let input = match std::mem::take(&mut self.state) {
+            State::Empty => return Err(JobError::BadState("infer needs input first")),
+            State::HasInput(input) | State::Inferred { input, .. } => input,
+        };
+        self.cancel.store(false, Ordering::SeqCst);
+        let config = FitConfig {
+            iterations: self.options.infer_iterations,
+            points_per_iteration: self.options.points_per_iteration,
+            learning_rate: self.options.infer_learning_rate,
+            seed: self.options.seed,
+            ..FitConfig::default()
+        };
+        let started = Instant::now();
+        let result = fit_latents(
+            self.model,
+            &input.observed,
+            &config,
+            &mut optimiser_callback(Stage::Infer, &self.cancel, progress),
+        );
+        self.timings.infer = started.elapsed();
+        match result {
+            Ok(fitted) => {
+                self.state = State::Inferred {
+                    input,
+                    fitted,
+                    tuned: None,
+                };
+                Ok(())
+            }
+            Err(error) => {
+                self.state = State::HasInput(input);
+                Err(error.into())
+            }
+        }
+    }
+
+    /// Test-time trains a private copy of the networks and the fitted codes (replacing an earlier
+    /// test-time training). Needs [`RestoreJob::infer`]; returns at once with
+    /// `ttt_iterations == 0`. On failure the fitted codes stay usable.
+    pub fn ttt(&mut self, progress: &mut ProgressFn<'_>) -> Result<(), JobError> {
+        let State::Inferred {
+            input,
+            fitted,
+            tuned,
+        } = &mut self.state
+        else {
+            return Err(JobError::BadState("ttt needs infer first"));
+        };
+        if self.cancel.load(Ordering::SeqCst) {
+            return Err(JobError::Cancelled);
+        }
+        *tuned = None;
+        if self.options.ttt_iterations == 0 {
+            return Ok(());
+        }
+        let defaults = TttConfig::default();
+        let rate_scale = self.options.ttt_learning_rate / defaults.peak_lr;
+        let config = TttConfig {
+            steps: self.options.ttt_iterations,
+            points_per_step: self.options.points_per_iteration,
+            alpha: self.options.ttt_alpha,
+            peak_lr: self.options.ttt_learning_rate,
+            cosine_start_lr: defaults.cosine_start_lr * rate_scale,
+            final_lr: defaults.final_lr * rate_scale,
+            seed: self.options.seed,
+            ..defaults
+        };
+        let started = Instant::now();
+        let result = test_time_train(
+            self.model,
+            fitted,
+            &input.observed,
+            &config,
+            &mut optimiser_callback(Stage::Ttt, &self.cancel, progress),
+        );
+        self.timings.ttt = started.elapsed();
+        *tuned = Some(Box::new(result?));
+        Ok(())
+    }
+
+    /// [`RestoreJob::infer`], then [`RestoreJob::ttt`].
+    pub fn run(&mut self, progress: &mut ProgressFn<'_>) -> Result<(), JobError> {
+        self.infer(progress)?;
+        self.ttt(progress)
+    }
+
+    /// The mesh of `part` in the caller's frame, from the test-time trained networks when that
+    /// ran and the fitted codes on the loaded model otherwise. Needs [`RestoreJob::infer`].
+    ///
+    /// A restoration loses its floating specks ([`largest_components`]) and is offset by the
+    /// clearance when that is not zero. The mesh is closed and outward-oriented.
+    pub fn extract(&mut self, part: Part, progress: &mut ProgressFn<'_>) -> Result<Mesh, JobError> {
+        let State::Inferred {
+            input,
+            fitted,
+            tuned,
+        } = &self.state
+        else {
+            return Err(JobError::BadState("extract needs infer first"));
+        };
+        if self.cancel.load(Ordering::SeqCst) {
+            return Err(JobError::Cancelled);
+        }
+        if !self.options.clearance.is_finite() {
+            return Err(JobError::InvalidInput(
+                "the clearance must be finite".into(),
+            ));
+        }
+        let (decoder, latents) = match tuned {
+            Some(tuned) => (&tuned.0, &tuned.1),
+            None => (self.model, fitted),
+        };
+        let config = ExtractConfig {
+            resolution: self.options.grid_resolution,
+            ..ExtractConfig::default()
+        };
+        let frame = input.frame;
+        let clearance = self.options.clearance;
+        let offset_resolution = self
+            .options
+            .grid_resolution
+            .clamp(MIN_OFFSET_RESOLUTION, MAX_RESOLUTION);
+        let cancel = &self.cancel;
+        let started = Instant::now();
+        let result = (|| {
+            // The evaluator cannot return an error: keep the first one and hand back NaN, which
+            // makes the extraction stop, then report the kept error instead.
+            let mut model_error = None;
+            let mut evaluate = |points: &[Vec3]| match decoder.occupancy(latents, points, part) {
+                Ok(values) => values,
+                Err(error) => {
+                    model_error.get_or_insert(error);
+                    vec![f32::NAN; points.len()]
+                }
+            };
+            let mut report = |done: usize, total: usize| {
+                step_allowed(
+                    cancel,
+                    progress,
+                    &Progress {
+                        stage: Stage::Extract,
+                        step: done.saturating_sub(1),
+                        total_steps: total,
+                        loss: f32::NAN,
+                    },
+                )
+            };
+            let extracted = extract_multires(&config, &mut evaluate, &mut report);
+            if let Some(error) = model_error {
+                return Err(JobError::Optimise(OptimiseError::Model(error)));
+            }
+            let mut mesh = extracted?.mesh;
+            if part == Part::Restoration {
+                mesh = largest_components(&mesh, MIN_COMPONENT_SHARE);
+                if clearance != 0.0 {
+                    let distance = frame.length_to_model(clearance);
+                    mesh =
+                        self.in_pool(|| offset_solid_mesh(&mesh, distance, offset_resolution))??;
+                }
+            }
+            if mesh.is_empty() {
+                return Err(JobError::EmptyResult);
+            }
+            Ok(frame.mesh_to_caller(&mesh))
+        })();
+        self.timings.extract = started.elapsed();
+        result
+    }
+
+    /// Runs `work` on a pool of `options.threads` workers (rayon's global pool for 0).
+    fn in_pool<T: Send>(&self, work: impl FnOnce() -> T + Send) -> Result<T, JobError> {
+        if self.options.threads == 0 {
+            return Ok(work());
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(self.options.threads)
+            .build()
+            .map_err(|e| JobError::InvalidInput(format!("threads: {e}")))?;
+        Ok(pool.install(work))
+    }
+}
+
+/// Reports `progress` and says whether the job may go on: not when the cancel flag is set or
+/// the callback declines (which sets the flag, so the cancel is sticky).
+fn step_allowed(cancel: &AtomicBool, callback: &mut ProgressFn<'_>, progress: &Progress) -> bool {
+    if cancel.load(Ordering::SeqCst) {
+        return false;
+    }
+    if !callback(progress) {
+        cancel.store(true, Ordering::SeqCst);
+        return false;
+    }
+    !cancel.load(Ordering::SeqCst)
+}
+
+/// The `(step, total, loss)` callback of the optimisers for `stage`.
+fn optimiser_callback<'c>(
+    stage: Stage,
+    cancel: &'c AtomicBool,
+    callback: &'c mut ProgressFn<'_>,
+) -> impl FnMut(usize, usize, f32) -> bool + 'c {
+    move |step, total, loss| {
+        step_allowed(
+            cancel,
+            callback,
+            &Progress {
+                stage,
+                step: step.saturating_sub(1),
+                total_steps: total,
+                loss,
+            },
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::GridSpec;
+    use crate::geometry::marching_cubes::mesh_solid;
+    use crate::geometry::{Occupancy, Solid};
+    use crate::train::test_support::trained_tiny;
+
+    /// A sphere of `radius` at the origin broken by the plane x = `cut`: the part x < cut, as
+    /// the tiny model's training shapes.
+    struct CutSphere {
+        radius: f32,
+        cut: f32,
+    }
+
+    impl Occupancy for CutSphere {
+        fn contains(&self, p: Vec3) -> bool {
+            self.signed_distance(p) < 0.0
+        }
+    }
+
+    impl Solid for CutSphere {
+        fn signed_distance(&self, p: Vec3) -> f32 {
+            (p.length() - self.radius).max(p.x - self.cut)
+        }
+
+        fn bounds(&self) -> Aabb {
+            Aabb::new(Vec3::splat(-self.radius), Vec3::splat(self.radius))
+        }
+    }
+
+    /// The broken sphere in a caller frame with Z up, in "millimetres" (×100) and shifted by
+    /// 50 mm, so the job has to undo all three.
+    fn caller_broken_sphere() -> Mesh {
+        let model_like = mesh_solid(
+            &CutSphere {
+                radius: 0.33,
+                cut: 0.08,
+            },
+            &GridSpec::cube(0.5, 41),
+        );
+        let to_y_up = UpAxis::Z.rotation_to_y_up();
+        model_like.mapped(|p| to_y_up.transpose() * p * 100.0 + Vec3::splat(50.0))
+    }
+
+    fn quick_options() -> RestoreOptions {
+        RestoreOptions {
+            seed: 3,
+            infer_iterations: 150,
+            ttt_iterations: 20,
+            points_per_iteration: 512,
+            grid_resolution: 65,
+            up_axis: UpAxis::Z,
+            sample_count: 20_000,
+            ..RestoreOptions::default()
+        }
+    }
+
+    fn keep_going(_: &Progress) -> bool {
+        true
+    }
+
+    #[test]
+    fn calls_out_of_order_are_bad_state() {
+        let (model, _) = trained_tiny();
+        let mut job = RestoreJob::new(model, quick_options());
+        assert!(matches!(
+            job.infer(&mut keep_going),
+            Err(JobError::BadState(_))
+        ));
+        assert!(matches!(
+            job.run(&mut keep_going),
+            Err(JobError::BadState(_))
+        ));
+        job.set_fractured_mesh(&caller_broken_sphere()).unwrap();
+        assert!(matches!(
+            job.ttt(&mut keep_going),
+            Err(JobError::BadState(_))
+        ));
+        assert!(matches!(
+            job.extract(Part::Restoration, &mut keep_going),
+            Err(JobError::BadState(_))
+        ));
+        assert!(!job.is_inferred());
+    }
+
+    #[test]
+    fn unusable_input_is_refused() {
+        let (model, _) = trained_tiny();
+        let mut job = RestoreJob::new(model, quick_options());
+        let points = [Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::new(3.0, 3.0, 3.0)];
+        let nan = job.set_fractured_occupancy(&points, &[1.0, f32::NAN, 1.0, 0.0]);
+        assert!(matches!(nan, Err(JobError::InvalidInput(_))), "{nan:?}");
+        let all_inside = job.set_fractured_occupancy(&points, &[1.0; 4]);
+        assert!(matches!(all_inside, Err(JobError::InvalidInput(_))));
+        let short = job.set_fractured_occupancy(&points, &[1.0; 3]);
+        assert!(matches!(short, Err(JobError::InvalidInput(_))));
+        let empty = job.set_fractured_mesh(&Mesh::default());
+        assert!(matches!(empty, Err(JobError::InvalidInput(_))));
+        let flat = Mesh::new(vec![[0.0; 3]; 3], vec![[0, 1, 2]]).unwrap();
+        assert!(matches!(
+            job.set_fractured_mesh(&flat),
+            Err(JobError::InvalidInput(_))
+        ));
+        // None of the refusals left input behind.
+        assert!(matches!(
+            job.infer(&mut keep_going),
+            Err(JobError::BadState(_))
+        ));
+        // Valid occupancy samples are accepted.
+        job.set_fractured_occupancy(&points, &[1.0, 0.9, 1.0, 0.0])
+            .unwrap();
+    }
+
+    #[test]
+    fn a_full_run_restores_the_sphere_in_the_caller_frame() {
+        let (model, _) = trained_tiny();
+        let before = model.named_tensors();
+        let input = caller_broken_sphere();
+        let mut job = RestoreJob::new(model, quick_options());
+        job.set_fractured_mesh(&input).unwrap();
+        let mut stages = Vec::new();
+        job.run(&mut |p: &Progress| {
+            stages.push((p.stage, p.step, p.total_steps));
+            p.loss.is_finite()
+        })
+        .unwrap();
+        assert_eq!(stages.len(), 150 + 20);
+        assert_eq!(stages[0], (Stage::Infer, 0, 150));
+        assert_eq!(stages[169], (Stage::Ttt, 19, 20));
+        let restoration = job.extract(Part::Restoration, &mut keep_going).unwrap();
+        assert!(!restoration.is_empty());
+        assert!(restoration.topology().is_watertight());
+        assert!(restoration.volume() > 0.0);
+        // Near the input: inside its box grown by half its size (the model domain reaches
+        // 0.2 of F's size past F's box on every side).
+        let bbox = input.bbox();
+        let grown = Aabb::new(
+            bbox.min - bbox.extent() * 0.5,
+            bbox.max + bbox.extent() * 0.5,
+        );
+        let found = restoration.bbox();
+        assert!(
+            grown.contains(found.min) && grown.contains(found.max),
+            "{found:?} vs input {bbox:?}"
+        );
+        let fractured = job.extract(Part::Fractured, &mut keep_going).unwrap();
+        let overlap = Aabb::new(
+            fractured.bbox().min.max(bbox.min),
+            fractured.bbox().max.min(bbox.max),
+        );
+        assert!(!overlap.is_empty(), "{:?} vs {bbox:?}", fractured.bbox());
+        assert_eq!(model.named_tensors(), before);
+        let timings = job.timings();
+        assert!(timings.infer > Duration::ZERO && timings.extract > Duration::ZERO);
+    }
+
+    #[test]
+    fn cancelling_stops_within_one_step_and_a_new_run_works() {
+        let (model, _) = trained_tiny();
+        let options = RestoreOptions {
+            infer_iterations: 40,
+            ttt_iterations: 0,
+            ..quick_options()
+        };
+        let mut job = RestoreJob::new(model, options);
+        job.set_fractured_mesh(&caller_broken_sphere()).unwrap();
+        let mut calls = 0;
+        let result = job.run(&mut |_: &Progress| {
+            calls += 1;
+            calls < 3
+        });
+        assert_eq!(result, Err(JobError::Cancelled));
+        assert_eq!(calls, 3);
+        assert!(!job.is_inferred());
+
+        job.run(&mut keep_going).unwrap();
+        // The flag cancels from outside and stays set until the next run.
+        job.cancel_flag().store(true, Ordering::SeqCst);
+        assert_eq!(
+            job.extract(Part::Complete, &mut keep_going),
+            Err(JobError::Cancelled)
+        );
+        assert_eq!(job.ttt(&mut keep_going), Err(JobError::Cancelled));
+        job.run(&mut keep_going).unwrap();
+        let mut extract_calls = 0;
+        let cancelled = job.extract(Part::Complete, &mut |p: &Progress| {
+            assert_eq!(p.stage, Stage::Extract);
+            extract_calls += 1;
+            false
+        });
+        assert_eq!(cancelled, Err(JobError::Cancelled));
+        assert_eq!(extract_calls, 1);
+        job.infer(&mut keep_going).unwrap();
+        let complete = job.extract(Part::Complete, &mut keep_going).unwrap();
+        assert!(complete.topology().is_watertight());
+    }
+
+    #[test]
+    fn a_negative_clearance_shrinks_the_restoration() {
+        let (model, _) = trained_tiny();
+        let input = caller_broken_sphere();
+        let restore = |clearance: f32| {
+            let options = RestoreOptions {
+                ttt_iterations: 0,
+                clearance,
+                ..quick_options()
+            };
+            let mut job = RestoreJob::new(model, options);
+            job.set_fractured_mesh(&input).unwrap();
+            job.run(&mut keep_going).unwrap();
+            job.extract(Part::Restoration, &mut keep_going).unwrap()
+        };
+        let plain = restore(0.0);
+        // 1 mm on a part some 60 mm across.
+        let shrunk = restore(-1.0);
+        assert!(shrunk.topology().is_watertight());
+        assert!(
+            shrunk.volume() < plain.volume(),
+            "{} vs {}",
+            shrunk.volume(),
+            plain.volume()
+        );
+        let (plain_box, shrunk_box) = (plain.bbox(), shrunk.bbox());
+        assert!(shrunk_box.extent().max_element() < plain_box.extent().max_element());
+    }
+}
