@@ -7,7 +7,6 @@
 
 mod common;
 
-use std::f32::consts::TAU;
 use std::path::Path;
 
 use glam::Vec3;
@@ -30,29 +29,6 @@ fn real_mesh() -> Option<Mesh> {
     ))
     .join(REAL_MESH);
     shapemend::geometry::io::read_mesh(&path).ok()
-}
-
-/// A closed torus of `2 · around · tube` triangles.
-fn torus(around: u32, tube: u32) -> Mesh {
-    let (major, minor) = (1.0f32, 0.35f32);
-    let mut positions = Vec::new();
-    for i in 0..around {
-        let u = i as f32 / around as f32 * TAU;
-        for j in 0..tube {
-            let v = j as f32 / tube as f32 * TAU;
-            let ring = major + minor * v.cos();
-            positions.push([ring * u.cos(), ring * u.sin(), minor * v.sin()]);
-        }
-    }
-    let at = |i: u32, j: u32| (i % around) * tube + j % tube;
-    let triangles = (0..around)
-        .flat_map(|i| (0..tube).map(move |j| (i, j)))
-        .flat_map(|(i, j)| {
-            let (a, b, c, d) = (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
-            [[a, b, c], [a, c, d]]
-        })
-        .collect();
-    Mesh::new(positions, triangles).expect("torus indices are in range")
 }
 
 /// CPU seconds all threads of this process have run so far, from Linux's per-thread schedstat
@@ -95,7 +71,7 @@ fn main() {
     let (mesh, name) = match real_mesh() {
         Some(mesh) => (mesh, REAL_MESH.to_string()),
         None => (
-            torus(200, 75),
+            Mesh::torus(1.0, 0.35, 200, 75),
             "synthetic torus (real meshes absent)".to_string(),
         ),
     };

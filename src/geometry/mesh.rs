@@ -493,6 +493,34 @@ impl Mesh {
         }
     }
 
+    /// A torus around the z axis through the origin: ring radius `major`, tube radius `minor`,
+    /// `around` × `tube` quads split into `2 · around · tube` outward triangles. A closed genus-1
+    /// test and benchmark mesh.
+    pub fn torus(major: f32, minor: f32, around: u32, tube: u32) -> Mesh {
+        use std::f32::consts::TAU;
+        let mut positions = Vec::with_capacity((around * tube) as usize);
+        for i in 0..around {
+            let u = i as f32 / around as f32 * TAU;
+            for j in 0..tube {
+                let v = j as f32 / tube as f32 * TAU;
+                let ring = major + minor * v.cos();
+                positions.push([ring * u.cos(), ring * u.sin(), minor * v.sin()]);
+            }
+        }
+        let at = |i: u32, j: u32| (i % around) * tube + j % tube;
+        let triangles = (0..around)
+            .flat_map(|i| (0..tube).map(move |j| (i, j)))
+            .flat_map(|(i, j)| {
+                let (a, b, c, d) = (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
+                [[a, b, c], [a, c, d]]
+            })
+            .collect();
+        Mesh {
+            positions,
+            triangles,
+        }
+    }
+
     /// Flat `x, y, z, x, y, z, ...` coordinates, as the C API passes them.
     pub fn flat_positions(&self) -> &[f32] {
         self.positions.as_flattened()
@@ -625,6 +653,21 @@ pub(crate) mod tests {
         assert!(sphere.topology().is_watertight());
         let exact = 4.0 / 3.0 * std::f64::consts::PI * 0.3f64.powi(3);
         assert!((sphere.volume() / exact - 1.0).abs() < 0.01);
+    }
+
+    #[test]
+    fn torus_is_a_closed_genus_one_surface() {
+        let torus = Mesh::torus(1.0, 0.3, 48, 24);
+        let stats = torus.topology();
+        assert!(stats.is_watertight() && stats.components == 1);
+        let euler = torus.positions.len() as i64 - (torus.triangles.len() * 3 / 2) as i64
+            + torus.triangles.len() as i64;
+        assert_eq!(euler, 0);
+        // Positive (outward) and a little under 2π²Rr²: the inscribed polygons of 48 and 24
+        // sides lose about 0.3 % and 1.1 %.
+        let exact = 2.0 * std::f64::consts::PI.powi(2) * 1.0 * 0.3f64.powi(2);
+        let ratio = torus.volume() / exact;
+        assert!((0.975..1.0).contains(&ratio), "volume ratio {ratio}");
     }
 
     #[test]

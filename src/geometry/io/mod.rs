@@ -433,6 +433,18 @@ pub(crate) mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
+    /// The line and message of the parse error that reading `text` as `format` must give.
+    pub(crate) fn parse_error_line(text: &str, format: MeshFormat) -> (usize, String) {
+        match read_mesh_bytes(text.as_bytes(), format) {
+            Err(IoError::Parse {
+                location: Location::Line(line),
+                message,
+                ..
+            }) => (line, message),
+            other => panic!("expected a parse error with a line, got {other:?}"),
+        }
+    }
+
     /// Checks that `b` is `a` up to a renumbering of vertices: every vertex of `a` has one in
     /// `b` within `tolerance`, and the triangles are the same (as corner triples, same order,
     /// same winding).

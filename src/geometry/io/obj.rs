@@ -437,14 +437,7 @@ mod tests {
     }
 
     fn error_line(text: &str) -> (usize, String) {
-        match read_text(text) {
-            Err(IoError::Parse {
-                location: Location::Line(line),
-                message,
-                ..
-            }) => (line, message),
-            other => panic!("expected a parse error with a line, got {other:?}"),
-        }
+        crate::geometry::io::tests::parse_error_line(text, FORMAT)
     }
 
     const SQUARE: &str = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n";

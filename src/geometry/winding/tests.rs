@@ -44,29 +44,6 @@ fn hemisphere(rings: u32, segments: u32) -> Mesh {
     Mesh::new(positions, triangles).unwrap()
 }
 
-/// A torus around the z axis with tube centre radius `major` and tube radius `minor`.
-fn torus(major: f32, minor: f32, around: u32, tube: u32) -> Mesh {
-    let mut positions = Vec::new();
-    for i in 0..around {
-        let u = i as f32 / around as f32 * TAU;
-        for j in 0..tube {
-            let v = j as f32 / tube as f32 * TAU;
-            let ring = major + minor * v.cos();
-            positions.push([ring * u.cos(), ring * u.sin(), minor * v.sin()]);
-        }
-    }
-    let at = |i: u32, j: u32| (i % around) * tube + j % tube;
-    let mut triangles = Vec::new();
-    for i in 0..around {
-        for j in 0..tube {
-            let (a, b, c, d) = (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
-            triangles.push([a, b, c]);
-            triangles.push([a, c, d]);
-        }
-    }
-    Mesh::new(positions, triangles).unwrap()
-}
-
 /// Points in and around `mesh`: half uniform in its box grown by 20 %, half near the surface
 /// (a random surface point moved along the triangle normal by ±1e-4 to ±5e-2 of the diagonal,
 /// log-uniformly), so both the expansion and the exact near field are exercised.
@@ -213,7 +190,7 @@ fn closed_meshes_are_one_inside_and_zero_outside() {
         &[Vec3::new(1.05, 0.5, 0.5), Vec3::new(-4.0, 9.0, 2.0)],
     );
 
-    let ring = torus(1.0, 0.3, 48, 24);
+    let ring = Mesh::torus(1.0, 0.3, 48, 24);
     assert!(ring.topology().is_watertight() && ring.volume() > 0.0);
     assert_winding(
         &ring,
@@ -237,7 +214,7 @@ fn closed_meshes_are_one_inside_and_zero_outside() {
 fn fast_matches_exact_on_closed_meshes() {
     assert_fast_matches_exact(&Mesh::icosphere(Vec3::ZERO, 1.0, 4), 3000, 1, "icosphere");
     assert_fast_matches_exact(&unit_cube(), 3000, 2, "cube");
-    assert_fast_matches_exact(&torus(1.0, 0.3, 96, 32), 3000, 3, "torus");
+    assert_fast_matches_exact(&Mesh::torus(1.0, 0.3, 96, 32), 3000, 3, "torus");
     let mut pair = Mesh::icosphere(Vec3::new(-0.6, 0.0, 0.0), 0.5, 3);
     pair.append(&Mesh::icosphere(Vec3::new(0.6, 0.1, 0.0), 0.5, 3));
     assert_fast_matches_exact(&pair, 3000, 4, "two spheres");
@@ -265,7 +242,7 @@ fn open_hemisphere_is_one_half_across_its_opening() {
 
 #[test]
 fn flipping_negates_and_duplicating_doubles() {
-    let ring = torus(1.0, 0.4, 40, 20);
+    let ring = Mesh::torus(1.0, 0.4, 40, 20);
     let points = points_in_and_around(&ring, 1000, 6);
     let original = WindingNumber::new(&ring);
     let flipped = WindingNumber::new(&ring.flipped());
@@ -315,7 +292,7 @@ fn sphere_signed_distance_matches_the_analytic_one() {
 
 #[test]
 fn closest_point_matches_brute_force() {
-    let ring = torus(1.0, 0.3, 40, 16);
+    let ring = Mesh::torus(1.0, 0.3, 40, 16);
     let winding = WindingNumber::new(&ring);
     for p in points_in_and_around(&ring, 1000, 8) {
         let brute = ring
@@ -515,7 +492,7 @@ fn evaluator_is_shareable_and_outlives_its_mesh() {
 
 #[test]
 fn bvh_partitions_the_triangles() {
-    let mut mesh = torus(1.0, 0.3, 60, 30);
+    let mut mesh = Mesh::torus(1.0, 0.3, 60, 30);
     // Coincident triangles: no plane separates their centroids.
     for _ in 0..50 {
         mesh.triangles.push([0, 1, 2]);
@@ -604,7 +581,7 @@ fn expansion_matches_the_series_through_the_fifth_term() {
 fn shifted_child_moments_match_direct_ones() {
     // Inner nodes combine their children's moments moved to the parent's centre; every node must
     // agree with the expansion computed from its own triangles directly.
-    let mut mesh = torus(1.0, 0.3, 30, 12);
+    let mut mesh = Mesh::torus(1.0, 0.3, 30, 12);
     mesh.append(&hemisphere(6, 12).mapped(|v| v * 0.5 + Vec3::new(0.2, 0.1, 0.4)));
     let winding = WindingNumber::new(&mesh);
     for (index, node) in winding.bvh.nodes.iter().enumerate() {
