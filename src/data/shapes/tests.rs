@@ -329,9 +329,10 @@ fn check_mesh(shape: &ProceduralShape, nodes: usize) -> Check {
     }
 
     let mut rng = ChaCha8Rng::seed_from_u64(shape.seed());
+    let surface = crate::geometry::winding::WindingNumber::new(&mesh);
     for _ in 0..16 {
         let p = random_point(&mut rng, 0.65);
-        let d = distance_to_mesh(&mesh, p);
+        let (_, d) = surface.closest_point(p);
         let s = shape.signed_distance(p);
         ensure(s.abs() <= d + grid.spacing, || {
             format!(
@@ -403,46 +404,6 @@ fn stress_many_seeds() {
         .collect();
     println!("{} shapes, {} failures", shapes.len(), failures.len());
     assert!(failures.is_empty(), "{}", failures.join("\n"));
-}
-
-/// Closest point on triangle `abc` to `p` (Ericson, Real-Time Collision Detection, 5.1.5).
-fn closest_on_triangle(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> Vec3 {
-    let (ab, ac, ap) = (b - a, c - a, p - a);
-    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return a;
-    }
-    let bp = p - b;
-    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
-    if d3 >= 0.0 && d4 <= d3 {
-        return b;
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        return a + ab * (d1 / (d1 - d3));
-    }
-    let cp = p - c;
-    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
-    if d6 >= 0.0 && d5 <= d6 {
-        return c;
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        return a + ac * (d2 / (d2 - d6));
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
-    }
-    let denom = 1.0 / (va + vb + vc);
-    a + ab * (vb * denom) + ac * (vc * denom)
-}
-
-fn distance_to_mesh(mesh: &Mesh, p: Vec3) -> f32 {
-    mesh.corners()
-        .map(|[a, b, c]| (closest_on_triangle(p, a, b, c) - p).length_squared())
-        .fold(f32::INFINITY, f32::min)
-        .sqrt()
 }
 
 /// Grey-level ray-marched view of a shape from `eye` towards the origin, as binary PGM.

@@ -337,23 +337,24 @@ pub fn read_mesh_bytes(bytes: &[u8], format: MeshFormat) -> Result<Mesh, IoError
         MeshFormat::Off => off::read(bytes)?,
         MeshFormat::ThreeMf => threemf::read(bytes)?,
     };
-    check_count(
-        format,
-        || Location::Unspecified,
-        "vertices",
-        mesh.positions.len() as u64,
-    )?;
-    check_count(
-        format,
-        || Location::Unspecified,
-        "triangles",
-        mesh.triangles.len() as u64,
-    )?;
+    check_mesh_size(format, &mesh)?;
     mesh.validate().map_err(|e| IoError::invalid(format, e))?;
     if mesh.is_empty() {
         return Err(IoError::empty(format));
     }
     Ok(mesh)
+}
+
+/// Rejects meshes with more vertices or triangles than [`MAX_ELEMENTS`].
+fn check_mesh_size(format: MeshFormat, mesh: &Mesh) -> Result<(), IoError> {
+    let unspecified = || Location::Unspecified;
+    check_count(format, unspecified, "vertices", mesh.positions.len() as u64)?;
+    check_count(
+        format,
+        unspecified,
+        "triangles",
+        mesh.triangles.len() as u64,
+    )
 }
 
 /// Writes a mesh to `path` in `format`, or in the format its extension names when `format` is
@@ -379,18 +380,7 @@ pub fn write_mesh(mesh: &Mesh, path: &Path, format: Option<MeshFormat>) -> Resul
 /// The bytes of a file holding `mesh` in `format` (see [`write_mesh`]).
 pub fn write_mesh_bytes(mesh: &Mesh, format: MeshFormat) -> Result<Vec<u8>, IoError> {
     mesh.validate().map_err(|e| IoError::invalid(format, e))?;
-    check_count(
-        format,
-        || Location::Unspecified,
-        "vertices",
-        mesh.positions.len() as u64,
-    )?;
-    check_count(
-        format,
-        || Location::Unspecified,
-        "triangles",
-        mesh.triangles.len() as u64,
-    )?;
+    check_mesh_size(format, mesh)?;
     match format {
         MeshFormat::Stl => Ok(stl::write(mesh)),
         MeshFormat::Obj => Ok(obj::write(mesh)),
