@@ -1,28 +1,80 @@
-# Builds the C examples against the header in ../include and the library cargo built.
-# PROFILE=debug (default) or release.
+# Builds the C, C++ examples against an installed shapemend, the way a host project would.
+#
+#   make                  install into the staging prefix, then build every example twice:
+#                         against the shared library through pkg-config, and fully static
+#   make install PREFIX=/usr/local
+#   make check-pc         sanity checks of the generated shapemend.pc
+#
+# PROFILE=debug (default) or release picks the cargo build whose library is installed; run
+# `cargo build --lib` first. The staging prefix is target/examples-c/stage.
 PROFILE ?= debug
 ROOT := $(abspath ..)
 LIBDIR := $(ROOT)/target/$(PROFILE)
-CFLAGS ?= -std=c11 -Wall -Wextra -Werror -g -O1
-CPPFLAGS += -I$(ROOT)/include
 BUILD := $(ROOT)/target/examples-c
+PREFIX ?= $(BUILD)/stage
+VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' $(ROOT)/Cargo.toml | head -n 1)
+# rustc --print native-static-libs for x86_64-unknown-linux-gnu; the crate links nothing else.
+LIBS_PRIVATE := -lgcc_s -lutil -lrt -lpthread -lm -ldl -lc
 
-all: $(BUILD)/mesh_tool $(BUILD)/mesh_tool_static
+CC ?= cc
+CXX ?= c++
+CFLAGS ?= -std=c11 -Wall -Wextra -Werror -g -O1
+CXXFLAGS ?= -std=c++17 -Wall -Wextra -Werror -g -O1
 
-# The library's SONAME is libshapemend.so.0: give the loader that name beside the dev symlink.
-$(BUILD)/lib/libshapemend.so.0: $(LIBDIR)/libshapemend.so
-	mkdir -p $(BUILD)/lib
-	ln -sf $(LIBDIR)/libshapemend.so $(BUILD)/lib/libshapemend.so.0
-	ln -sf libshapemend.so.0 $(BUILD)/lib/libshapemend.so
+PKG_CONFIG := PKG_CONFIG_PATH=$(PREFIX)/lib/pkgconfig pkg-config
+# Recursive (=) so pkg-config runs when a recipe needs it, after the .pc file exists.
+SHAPEMEND_CFLAGS = $(shell $(PKG_CONFIG) --cflags shapemend)
+SHAPEMEND_LIBS = $(shell $(PKG_CONFIG) --libs shapemend) -Wl,-rpath,$(PREFIX)/lib
+# The same flags with the archive in place of -lshapemend, so the linker cannot pick the .so.
+SHAPEMEND_STATIC_LIBS = $(patsubst -lshapemend,$(PREFIX)/lib/libshapemend.a,$(shell $(PKG_CONFIG) --static --libs shapemend))
 
-$(BUILD)/mesh_tool: mesh_tool.c $(ROOT)/include/shapemend.h $(BUILD)/lib/libshapemend.so.0
-	$(CC) $(CPPFLAGS) $(CFLAGS) $< -o $@ -L$(BUILD)/lib -lshapemend -Wl,-rpath,$(BUILD)/lib -lm
+C_EXAMPLES := mesh_tool restore errors
+CXX_EXAMPLES := host
+EXAMPLES := $(C_EXAMPLES) $(CXX_EXAMPLES)
+INSTALLED := $(PREFIX)/include/shapemend.h $(PREFIX)/lib/libshapemend.so.$(VERSION) \
+	$(PREFIX)/lib/libshapemend.a $(PREFIX)/lib/pkgconfig/shapemend.pc
 
-# Against the static library: Libs.private of the pkg-config file lists the same system libraries.
-$(BUILD)/mesh_tool_static: mesh_tool.c $(ROOT)/include/shapemend.h $(BUILD)/lib/libshapemend.so.0
-	$(CC) $(CPPFLAGS) $(CFLAGS) $< -o $@ $(LIBDIR)/libshapemend.a -lpthread -ldl -lm -lgcc_s -lc
+all: $(addprefix $(BUILD)/,$(EXAMPLES)) $(addsuffix _static,$(addprefix $(BUILD)/,$(EXAMPLES)))
+
+install: $(INSTALLED)
+
+$(PREFIX)/include/shapemend.h: $(ROOT)/include/shapemend.h
+	install -D -m 644 $< $@
+
+# Real file name with the full version, the SONAME link for the loader, the dev link for -l.
+$(PREFIX)/lib/libshapemend.so.$(VERSION): $(LIBDIR)/libshapemend.so
+	install -D -m 755 $< $@
+	ln -sf libshapemend.so.$(VERSION) $(PREFIX)/lib/libshapemend.so.0
+	ln -sf libshapemend.so.0 $(PREFIX)/lib/libshapemend.so
+
+$(PREFIX)/lib/libshapemend.a: $(LIBDIR)/libshapemend.a
+	install -D -m 644 $< $@
+
+$(PREFIX)/lib/pkgconfig/shapemend.pc: shapemend.pc.in $(ROOT)/Cargo.toml Makefile
+	mkdir -p $(dir $@)
+	sed -e 's|@PREFIX@|$(PREFIX)|' -e 's|@VERSION@|$(VERSION)|' -e 's|@LIBS_PRIVATE@|$(LIBS_PRIVATE)|' $< > $@
+
+$(addprefix $(BUILD)/,$(C_EXAMPLES)): $(BUILD)/%: %.c $(INSTALLED)
+	$(CC) $(CFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_LIBS) -lm
+
+$(addsuffix _static,$(addprefix $(BUILD)/,$(C_EXAMPLES))): $(BUILD)/%_static: %.c $(INSTALLED)
+	$(CC) $(CFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_STATIC_LIBS)
+
+$(addprefix $(BUILD)/,$(CXX_EXAMPLES)): $(BUILD)/%: %.cpp $(INSTALLED)
+	$(CXX) $(CXXFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_LIBS) -pthread
+
+$(addsuffix _static,$(addprefix $(BUILD)/,$(CXX_EXAMPLES))): $(BUILD)/%_static: %.cpp $(INSTALLED)
+	$(CXX) $(CXXFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_STATIC_LIBS) -pthread
+
+# The .pc file parses, names this version, and its flags point into the prefix.
+check-pc: $(PREFIX)/lib/pkgconfig/shapemend.pc
+	$(PKG_CONFIG) --validate shapemend
+	test "$$($(PKG_CONFIG) --modversion shapemend)" = "$(VERSION)"
+	test "$$(echo $$($(PKG_CONFIG) --cflags shapemend))" = "-I$(PREFIX)/include"
+	$(PKG_CONFIG) --static --libs shapemend | grep -q -- '-lpthread'
+	test -f "$$($(PKG_CONFIG) --variable=libdir shapemend)/libshapemend.so.0"
 
 clean:
 	rm -rf $(BUILD)
 
-.PHONY: all clean
+.PHONY: all install check-pc clean

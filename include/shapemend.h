@@ -9,6 +9,21 @@
 #include <stdint.h>
 
 /*
+ Part to extract: the predicted complete object.
+ */
+#define SHAPEMEND_PART_COMPLETE 0
+
+/*
+ Part to extract: the fractured part as the model sees it.
+ */
+#define SHAPEMEND_PART_FRACTURED 1
+
+/*
+ Part to extract: the missing piece that restores the object.
+ */
+#define SHAPEMEND_PART_RESTORATION 2
+
+/*
  Mesh format: chosen by the file extension.
  */
 #define SHAPEMEND_FORMAT_AUTO 0
@@ -39,6 +54,92 @@
 #define SHAPEMEND_FORMAT_3MF 5
 
 /*
+ Integer option: worker threads of the job (0 = all cores; at most 1024).
+ */
+#define SHAPEMEND_OPT_THREADS 1
+
+/*
+ Integer option: seed of the samples, initial codes and dropout masks (any value; negative
+ values are taken as their 64-bit two's complement).
+ */
+#define SHAPEMEND_OPT_SEED 2
+
+/*
+ Integer option: iterations of the latent fit (1 to 10 000 000).
+ */
+#define SHAPEMEND_OPT_INFER_ITERATIONS 3
+
+/*
+ Integer option: test-time training steps (0 disables test-time training; at most
+ 10 000 000).
+ */
+#define SHAPEMEND_OPT_TTT_ITERATIONS 4
+
+/*
+ Integer option: observed points per iteration (1 to 262 144).
+ */
+#define SHAPEMEND_OPT_POINTS_PER_ITERATION 5
+
+/*
+ Integer option: nodes per axis of the extraction grid (8 to 1025).
+ */
+#define SHAPEMEND_OPT_GRID_RESOLUTION 6
+
+/*
+ Integer option: the caller's up axis (0 = +X, 1 = +Y, 2 = +Z); results come back in the
+ caller's frame.
+ */
+#define SHAPEMEND_OPT_UP_AXIS 7
+
+/*
+ Integer option (extension): points sampled from a fractured mesh, a fifth uniformly in the
+ model domain and the rest near its surface (2 to 16 777 216; default
+ 500 000).
+ */
+#define SHAPEMEND_OPT_SAMPLE_COUNT 8
+
+/*
+ Float option: weight α of the pseudo-label term of test-time training (finite, >= 0).
+ */
+#define SHAPEMEND_OPT_TTT_ALPHA 100
+
+/*
+ Float option: offset of the restoration surface in caller units; negative shrinks it so a
+ printed part fits (finite).
+ */
+#define SHAPEMEND_OPT_CLEARANCE 101
+
+/*
+ Float option: initial learning rate of the latent fit (finite, > 0, at most 10).
+ */
+#define SHAPEMEND_OPT_INFER_LEARNING_RATE 102
+
+/*
+ Float option: peak learning rate of test-time training (finite, > 0, at most 10).
+ */
+#define SHAPEMEND_OPT_TTT_LEARNING_RATE 103
+
+/*
+ Progress stage: sampling the fractured input.
+ */
+#define SHAPEMEND_STAGE_SAMPLING 0
+
+/*
+ Progress stage: fitting the latent codes.
+ */
+#define SHAPEMEND_STAGE_INFER 1
+
+/*
+ Progress stage: test-time training.
+ */
+#define SHAPEMEND_STAGE_TTT 2
+
+/*
+ Progress stage: mesh extraction.
+ */
+#define SHAPEMEND_STAGE_EXTRACT 3
+
+/*
  ABI major version: changes only with incompatible changes to the C API.
  */
 #define SHAPEMEND_ABI_VERSION_MAJOR 0
@@ -54,14 +155,86 @@
 #define SHAPEMEND_ABI_VERSION ((SHAPEMEND_ABI_VERSION_MAJOR << 16) | SHAPEMEND_ABI_VERSION_MINOR)
 
 /*
+ An opaque restore job. Used by one thread at a time, except for `shapemend_job_cancel`; a
+ call made while another call on the same job is in flight (from a progress callback, say)
+ returns `SHAPEMEND_ERR_BAD_STATE` instead of racing it.
+ */
+typedef struct shapemend_job shapemend_job;
+
+/*
  An opaque triangle mesh owned by the library.
  */
 typedef struct shapemend_mesh shapemend_mesh;
 
 /*
+ An opaque trained model. Jobs hold the networks by reference count, so a model freed while
+ jobs made from it live stays usable by them.
+ */
+typedef struct shapemend_model shapemend_model;
+
+/*
+ An opaque set of restore settings.
+ */
+typedef struct shapemend_options shapemend_options;
+
+/*
  Result of every fallible C API function (`SHAPEMEND_OK` or an error code).
  */
 typedef uint32_t shapemend_status;
+
+/*
+ One progress report. Fields are only ever added at the end; `struct_size` tells a host
+ compiled against an older header how much of it there is.
+ */
+typedef struct shapemend_progress {
+  /*
+   `sizeof(shapemend_progress)` of the library.
+   */
+  uint32_t struct_size;
+  /*
+   `SHAPEMEND_STAGE_*`.
+   */
+  uint32_t stage;
+  /*
+   0-based step within the stage.
+   */
+  uint32_t step;
+  /*
+   Steps in this stage.
+   */
+  uint32_t total_steps;
+  /*
+   Current loss, NaN where the stage has none.
+   */
+  float loss;
+} shapemend_progress;
+
+/*
+ A host progress callback: non-zero return cancels the running operation.
+ */
+typedef int32_t (*shapemend_progress_fn)(void *userdata, const struct shapemend_progress *progress);
+
+/*
+ Seconds spent in each stage by the latest call that ran it (extension of C_API.md).
+ */
+typedef struct shapemend_timings {
+  /*
+   Normalising and sampling the fractured input (the latest `set_fractured_*`).
+   */
+  double sampling_seconds;
+  /*
+   The latent fit (the latest infer or run).
+   */
+  double infer_seconds;
+  /*
+   Test-time training (the latest ttt or run).
+   */
+  double ttt_seconds;
+  /*
+   The latest extraction.
+   */
+  double extract_seconds;
+} shapemend_timings;
 
 /*
  Success.
@@ -133,6 +306,108 @@ extern "C" {
 size_t shapemend_last_error_message(char *buf, size_t cap);
 
 /*
+ Creates a job that restores with `model`. `options` may be NULL for the defaults; the job
+ keeps a copy, so the options may be changed or freed afterwards. The job holds a reference
+ on the model's networks: freeing the model first is allowed.
+
+ # Safety
+ `model` is NULL or a live model; `options` is NULL or a live options handle; `out` is NULL
+ or writable.
+ */
+shapemend_status shapemend_job_new(const struct shapemend_model *model, const struct shapemend_options *options, struct shapemend_job **out);
+
+/*
+ Sets the fractured part as a closed mesh in the caller's frame (copied, then sampled with
+ `SHAPEMEND_OPT_SAMPLE_COUNT` points). Drops any earlier fit: the job is back to "has input".
+ An empty, flat or open-and-inside-out mesh is `SHAPEMEND_ERR_INVALID_ARGUMENT`.
+
+ # Safety
+ `job` is NULL or a live job; `fractured` is NULL or a live mesh.
+ */
+shapemend_status shapemend_job_set_fractured_mesh(struct shapemend_job *job, const struct shapemend_mesh *fractured);
+
+/*
+ Sets the fractured part as occupancy samples in the caller's frame: `point_count` points
+ (`xyz`, 3 floats each, tightly packed) with `occupancy` in [0, 1] (inside where > 0.5).
+ Points inside and outside are both needed. NaN or infinite values, occupancy outside
+ [0, 1], a zero count, or all points on one side are `SHAPEMEND_ERR_INVALID_ARGUMENT`.
+ Drops any earlier fit.
+
+ # Safety
+ `job` is NULL or a live job; `xyz` is NULL or holds `3 * point_count` floats; `occupancy`
+ is NULL or holds `point_count` floats.
+ */
+shapemend_status shapemend_job_set_fractured_occupancy(struct shapemend_job *job, const float *xyz, const float *occupancy, size_t point_count);
+
+/*
+ Fits the latent codes to the input (clearing a sticky cancel first). Reports every step of
+ `SHAPEMEND_STAGE_INFER` to `cb` (may be NULL) on the calling thread. Without input it is
+ `SHAPEMEND_ERR_BAD_STATE`; cancelled, it is `SHAPEMEND_CANCELLED` and the job is back to
+ "has input", ready to run again.
+
+ # Safety
+ `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`.
+ */
+shapemend_status shapemend_job_infer(struct shapemend_job *job, shapemend_progress_fn cb, void *userdata);
+
+/*
+ Test-time trains a private copy of the networks (`SHAPEMEND_STAGE_TTT` reports). Needs
+ infer (else `SHAPEMEND_ERR_BAD_STATE`); returns `SHAPEMEND_OK` at once with
+ `SHAPEMEND_OPT_TTT_ITERATIONS` 0. On failure the fitted codes stay usable.
+
+ # Safety
+ `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`.
+ */
+shapemend_status shapemend_job_ttt(struct shapemend_job *job, shapemend_progress_fn cb, void *userdata);
+
+/*
+ `shapemend_job_infer`, then `shapemend_job_ttt`, with one callback for both stages.
+
+ # Safety
+ `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`.
+ */
+shapemend_status shapemend_job_run(struct shapemend_job *job, shapemend_progress_fn cb, void *userdata);
+
+/*
+ Cancels the running (or next) stage of `job` from any thread: it stops after its current
+ step and returns `SHAPEMEND_CANCELLED`. Sticky: ttt and extract refuse to start until the
+ next infer or run. NULL is a no-op.
+
+ # Safety
+ `job` is NULL or a live job (it may be in a call on another thread).
+ */
+void shapemend_job_cancel(struct shapemend_job *job);
+
+/*
+ Extracts `part` (`SHAPEMEND_PART_*`) as a closed mesh in the caller's frame, from the
+ test-time trained networks when that ran (`SHAPEMEND_STAGE_EXTRACT` reports). Needs infer
+ (else `SHAPEMEND_ERR_BAD_STATE`); no surface is `SHAPEMEND_ERR_EMPTY_RESULT`. The
+ restoration loses floating specks and is offset by `SHAPEMEND_OPT_CLEARANCE`. `*out` is a
+ new mesh the host frees with `shapemend_mesh_free`.
+
+ # Safety
+ `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`; `out` is
+ NULL or writable.
+ */
+shapemend_status shapemend_job_extract_mesh(struct shapemend_job *job, uint32_t part, shapemend_progress_fn cb, void *userdata, struct shapemend_mesh **out);
+
+/*
+ The time each stage took in its latest call (extension of C_API.md).
+
+ # Safety
+ `job` is NULL or a live job; `out` is NULL or writable.
+ */
+shapemend_status shapemend_job_timings(const struct shapemend_job *job, struct shapemend_timings *out);
+
+/*
+ Frees a job; NULL is a no-op. Its worker threads stop once their current work is done.
+
+ # Safety
+ `job` is NULL or a job from this library not yet freed, with no call in flight.
+ */
+void shapemend_job_free(struct shapemend_job *job);
+
+/*
  Copies a host mesh given as arrays. `stride_bytes` is the distance between vertices (0 =
  tightly packed, 12); `index_count` must be a non-zero multiple of 3. Coordinates must be
  finite and indices in range.
@@ -183,6 +458,82 @@ shapemend_status shapemend_mesh_save(const struct shapemend_mesh *m, const char 
  `m` is NULL or a mesh from this library not yet freed.
  */
 void shapemend_mesh_free(struct shapemend_mesh *m);
+
+/*
+ Loads a model file (`.smm`). A missing or unreadable file is `SHAPEMEND_ERR_IO`, a truncated
+ or corrupt one `SHAPEMEND_ERR_FORMAT`, one of another format version or architecture
+ `SHAPEMEND_ERR_MODEL_INCOMPATIBLE`.
+
+ # Safety
+ `path` is NULL or a NUL-terminated string; `out` is NULL or writable.
+ */
+shapemend_status shapemend_model_load(const char *path, struct shapemend_model **out);
+
+/*
+ Loads a model from the `len` bytes of a model file in memory (copied; the host may free them
+ after the call). Errors as `shapemend_model_load`, without I/O.
+
+ # Safety
+ `data` is NULL or points to `len` readable bytes; `out` is NULL or writable.
+ */
+shapemend_status shapemend_model_load_from_memory(const uint8_t *data, size_t len, struct shapemend_model **out);
+
+/*
+ The object class the model was trained on, e.g. "mug": borrowed, NUL-terminated, valid
+ until the model is freed. NULL if `m` is NULL.
+
+ # Safety
+ `m` is NULL or a live model.
+ */
+const char *shapemend_model_class_name(const struct shapemend_model *m);
+
+/*
+ Frees a model; NULL is a no-op. Jobs made from it stay usable until they are freed.
+
+ # Safety
+ `m` is NULL or a model from this library not yet freed, and no other thread uses the handle
+ during or after the call.
+ */
+void shapemend_model_free(struct shapemend_model *m);
+
+/*
+ Creates an options handle holding the defaults: the interactive CPU settings of
+ `RestoreOptions::default()` (150 fit iterations and 60 test-time training steps of 4096 points,
+ a 129³ grid, 100 000 samples, +Y up, all cores). The reference's counts (1600 / 3000, 257³) are
+ set key by key.
+
+ # Safety
+ `out` is NULL or writable.
+ */
+shapemend_status shapemend_options_new(struct shapemend_options **out);
+
+/*
+ Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `SHAPEMEND_OPT_SAMPLE_COUNT`). A float
+ key, an unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT` and leaves
+ the options unchanged.
+
+ # Safety
+ `o` is NULL or a live options handle not used by another thread during the call.
+ */
+shapemend_status shapemend_options_set_int(struct shapemend_options *o, uint32_t key, int64_t value);
+
+/*
+ Sets a float option (`SHAPEMEND_OPT_TTT_ALPHA` .. `SHAPEMEND_OPT_TTT_LEARNING_RATE`). An
+ integer key, an unknown key, NaN, an infinity or a value out of range is
+ `SHAPEMEND_ERR_INVALID_ARGUMENT` and leaves the options unchanged.
+
+ # Safety
+ `o` is NULL or a live options handle not used by another thread during the call.
+ */
+shapemend_status shapemend_options_set_float(struct shapemend_options *o, uint32_t key, double value);
+
+/*
+ Frees an options handle; NULL is a no-op. Jobs made from it keep their own copy.
+
+ # Safety
+ `o` is NULL or an options handle from this library not yet freed.
+ */
+void shapemend_options_free(struct shapemend_options *o);
 
 /*
  A static description of `status`; "unknown status" for values the library does not define.

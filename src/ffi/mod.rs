@@ -4,6 +4,10 @@
 //! crosses the boundary and outputs are written only on success. Nothing else in the crate talks C.
 
 pub mod guard;
+pub mod job;
 pub mod mesh;
+pub mod model;
+pub mod options;
+pub mod progress;
 pub mod status;
 pub mod version;

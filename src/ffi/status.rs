@@ -101,3 +101,46 @@ impl From<crate::geometry::mesh::MeshError> for FfiError {
         Self::invalid(e.to_string())
     }
 }
+
+impl From<crate::restore::job::JobError> for FfiError {
+    fn from(e: crate::restore::job::JobError) -> Self {
+        use crate::model::decoder::DecoderError as D;
+        use crate::restore::extract::ExtractError as X;
+        use crate::restore::fit::OptimiseError as O;
+        use crate::restore::job::JobError as E;
+        let status = match &e {
+            E::BadState(_) => SHAPEMEND_ERR_BAD_STATE,
+            E::InvalidInput(_) => SHAPEMEND_ERR_INVALID_ARGUMENT,
+            E::Cancelled | E::Optimise(O::Cancelled) | E::Extract(X::Cancelled) => {
+                SHAPEMEND_CANCELLED
+            }
+            E::EmptyResult | E::Extract(X::Empty) => SHAPEMEND_ERR_EMPTY_RESULT,
+            // Settings are checked when set, so these come from input the job was given: a part
+            // this model lacks, samples it cannot use.
+            E::Optimise(O::InvalidSamples(_) | O::InvalidConfig(_))
+            | E::Optimise(O::Model(D::NoBreakNetwork(_) | D::NonFinitePoint(_)))
+            | E::Extract(X::InvalidConfig(_)) => SHAPEMEND_ERR_INVALID_ARGUMENT,
+            // A diverged fit or network yields no shape for this input and these settings (a
+            // lower learning rate may help): nothing was produced, and nothing is broken.
+            E::Optimise(O::Diverged(_)) | E::Extract(X::NonFiniteOccupancy { .. }) => {
+                SHAPEMEND_ERR_EMPTY_RESULT
+            }
+            // Codes, weights and meshes the library made itself that do not fit: a bug.
+            E::Optimise(O::Model(_))
+            | E::Extract(X::EvaluatorLength { .. } | X::InvalidMesh(_)) => SHAPEMEND_ERR_INTERNAL,
+        };
+        Self::new(status, e.to_string())
+    }
+}
+
+impl From<crate::model::file::ModelFileError> for FfiError {
+    fn from(e: crate::model::file::ModelFileError) -> Self {
+        use crate::model::file::ModelFileError as E;
+        let status = match &e {
+            E::Io(_) => SHAPEMEND_ERR_IO,
+            E::Format(_) => SHAPEMEND_ERR_FORMAT,
+            E::Incompatible(_) => SHAPEMEND_ERR_MODEL_INCOMPATIBLE,
+        };
+        Self::new(status, e.to_string())
+    }
+}

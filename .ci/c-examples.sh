@@ -1,0 +1,128 @@
+#!/usr/bin/env bash
+# Builds every C/C++ example of examples-c/ against the installed header and library (shared via
+# pkg-config, and static), runs each under valgrind memcheck (zero errors, zero definite leaks),
+# and runs the Python ctypes macro natively (CPython under valgrind is all noise).
+#
+#   .ci/c-examples.sh [MODEL.smm]
+#
+# Assumes `cargo build --lib --bin shapemend` ran (debug profile). Without MODEL.smm it trains a
+# tiny one with target/debug/shapemend. Settings are small (grid 33, a few iterations) so the
+# whole script takes a few minutes on 2 cores; shared and static builds of each example run side
+# by side. Logs go to target/ci/c-examples/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+start=$(date +%s)
+step() { echo; echo "=== c-examples: $* ($(( $(date +%s) - start )) s)"; }
+
+ci=target/ci/c-examples
+bin=target/examples-c
+cli=target/debug/shapemend
+mkdir -p "$ci"
+for tool in valgrind make cc c++ pkg-config python3; do
+  command -v "$tool" >/dev/null || { echo "c-examples: $tool is missing"; exit 1; }
+done
+[ -x "$cli" ] && [ -f target/debug/libshapemend.so ] && [ -f target/debug/libshapemend.a ] \
+  || { echo "c-examples: run 'cargo build --lib --bin shapemend' first"; exit 1; }
+
+step "install into the staging prefix and build the examples"
+make -C examples-c all check-pc
+stage_lib=$(PKG_CONFIG_PATH=target/examples-c/stage/lib/pkgconfig pkg-config --variable=libdir shapemend)
+
+step "test data: model and a fractured mug"
+if [ $# -ge 1 ]; then
+  model=$1
+else
+  model=$ci/tiny.smm
+  train=(train --class mug --preset tiny --shapes 4 --samples 20000 --out "$model")
+  # Without validation the last epoch is kept; at 100 epochs and these rates the tiny model
+  # predicts a non-empty restoration.
+  train+=(--epochs 100 --validation-shapes 0 --network-lr 3e-3 --code-lr 3e-3)
+  "$cli" "${train[@]}"
+fi
+"$cli" generate --class mug --count 1 --seed 3 --resolution 48 --out "$ci/shapes" >/dev/null
+"$cli" fracture "$ci/shapes/mug-0000.stl" --seed 1 --samples 1000 --resolution 32 --out "$ci/broken" >/dev/null
+fractured=$ci/broken/fractured.stl
+
+vg=(valgrind --error-exitcode=1 --leak-check=full --errors-for-leak-kinds=definite
+    --show-leak-kinds=definite -q)
+restore_settings=(--iterations 10 --ttt 2 --points 512 --resolution 33 --samples 3000 --threads 2)
+
+# Runs NAME's shared and static builds side by side under valgrind with the given arguments
+# (the token @ becomes the build's name, for per-build output files); both must exit with
+# status WANT. Logs: $ci/<build>.log.
+pair() {
+  local want=$1 name=$2; shift 2
+  local pids=() builds=("$name" "${name}_static")
+  for build in "${builds[@]}"; do
+    local args=("${@//@/$build}")
+    "${vg[@]}" "$bin/$build" "${args[@]}" >"$ci/$build.log" 2>&1 &
+    pids+=($!)
+  done
+  local failed=0
+  for i in 0 1; do
+    local rc=0
+    wait "${pids[$i]}" || rc=$?
+    if [ "$rc" -ne "$want" ]; then
+      echo "c-examples: ${builds[$i]} exited with $rc, expected $want:"
+      tail -n 40 "$ci/${builds[$i]}.log"
+      failed=1
+    else
+      grep -v '^\s*$' "$ci/${builds[$i]}.log" | tail -n 2 | sed "s|^|  ${builds[$i]}: |"
+    fi
+  done
+  return "$failed"
+}
+
+step "mesh_tool under valgrind"
+pair 0 mesh_tool "$fractured" "$ci/@-copy.ply"
+
+step "errors (every error path of C_API.md) under valgrind"
+mkdir -p "$ci/scratch-errors" "$ci/scratch-errors_static"
+pair 0 errors "$model" "$ci/scratch-@"
+
+step "restore end to end under valgrind"
+pair 0 restore "$model" "$fractured" "$ci/@-restoration" "${restore_settings[@]}"
+for build in restore restore_static; do
+  for ext in stl 3mf; do
+    [ -s "$ci/$build-restoration.$ext" ] || { echo "c-examples: $build wrote no .$ext"; exit 1; }
+  done
+done
+# Same library code, settings and thread count: the two builds must agree to the byte.
+cmp "$ci/restore-restoration.stl" "$ci/restore_static-restoration.stl" \
+  || { echo "c-examples: the shared and static builds restored differently"; exit 1; }
+
+step "restore cancelled by a step limit under valgrind"
+pair 3 restore "$model" "$fractured" "$ci/@-cancelled" "${restore_settings[@]}" --max-steps 4
+grep -q "cancelled in infer at step 4" "$ci/restore.log"
+
+step "restore cancelled by SIGINT under valgrind"
+log=$ci/restore-sigint.log
+"${vg[@]}" "$bin/restore" "$model" "$fractured" "$ci/sigint" "${restore_settings[@]}" --iterations 1000000 \
+  >"$log" 2>&1 &
+pid=$!
+# Interrupt once the fit has started, as a user pressing Ctrl-C would.
+for _ in $(seq 600); do
+  grep -q "infer" "$log" && break
+  kill -0 "$pid" 2>/dev/null || break
+  sleep 0.5
+done
+kill -INT "$pid"
+rc=0
+wait "$pid" || rc=$?
+[ "$rc" -eq 130 ] && grep -q "by Ctrl-C" "$log" || { echo "c-examples: SIGINT gave $rc"; tail -n 40 "$log"; exit 1; }
+grep -v '^\s*$' "$log" | tail -n 1 | sed 's|^|  restore: |'
+
+step "C++ host (RAII, cancel from the main thread) under valgrind"
+pair 0 host "$model" "$fractured" "$ci/@-complete.stl" 5
+
+step "FreeCAD macro as a plain script (ctypes, no valgrind)"
+export SHAPEMEND_LIBRARY=$stage_lib/libshapemend.so.0
+python3 examples-c/freecad_macro.py "$model" "$fractured" "$ci/macro-restoration.stl" \
+  --iterations 15 --ttt 2 --points 512 --resolution 33 --samples 3000 --threads 2
+[ -s "$ci/macro-restoration.stl" ] || { echo "c-examples: the macro wrote nothing"; exit 1; }
+rc=0
+python3 examples-c/freecad_macro.py "$model" "$fractured" "$ci/macro-cancelled.stl" \
+  --iterations 15 --ttt 2 --resolution 33 --samples 3000 --max-steps 3 || rc=$?
+[ "$rc" -eq 3 ] || { echo "c-examples: the macro's cancel gave $rc, expected 3"; exit 1; }
+
+step "done"

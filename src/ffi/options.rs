@@ -1,0 +1,389 @@
+//! `shapemend_options`: the settings of a restore, set key by key and copied into each job.
+//!
+//! A fresh handle holds the engine's defaults ([`RestoreOptions::default`], "the model's
+//! presets" of C_API.md: the reference's latent-fit, test-time-training and extraction
+//! settings). Every value is range-checked when it is set, so a job never starts with a setting
+//! the engine would refuse halfway through.
+
+use crate::geometry::UpAxis;
+use crate::restore::extract::MAX_RESOLUTION;
+use crate::restore::job::RestoreOptions;
+
+use super::guard::{check_out, guard, guard_void, write_out};
+use super::status::{FfiError, shapemend_status};
+
+/// Integer option: worker threads of the job (0 = all cores; at most 1024).
+pub const SHAPEMEND_OPT_THREADS: u32 = 1;
+/// Integer option: seed of the samples, initial codes and dropout masks (any value; negative
+/// values are taken as their 64-bit two's complement).
+pub const SHAPEMEND_OPT_SEED: u32 = 2;
+/// Integer option: iterations of the latent fit (1 to 10 000 000).
+pub const SHAPEMEND_OPT_INFER_ITERATIONS: u32 = 3;
+/// Integer option: test-time training steps (0 disables test-time training; at most
+/// 10 000 000).
+pub const SHAPEMEND_OPT_TTT_ITERATIONS: u32 = 4;
+/// Integer option: observed points per iteration (1 to 262 144).
+pub const SHAPEMEND_OPT_POINTS_PER_ITERATION: u32 = 5;
+/// Integer option: nodes per axis of the extraction grid (8 to 1025).
+pub const SHAPEMEND_OPT_GRID_RESOLUTION: u32 = 6;
+/// Integer option: the caller's up axis (0 = +X, 1 = +Y, 2 = +Z); results come back in the
+/// caller's frame.
+pub const SHAPEMEND_OPT_UP_AXIS: u32 = 7;
+/// Integer option (extension): points sampled from a fractured mesh, a fifth uniformly in the
+/// model domain and the rest near its surface (2 to 16 777 216; default
+/// 500 000).
+pub const SHAPEMEND_OPT_SAMPLE_COUNT: u32 = 8;
+/// Float option: weight α of the pseudo-label term of test-time training (finite, >= 0).
+pub const SHAPEMEND_OPT_TTT_ALPHA: u32 = 100;
+/// Float option: offset of the restoration surface in caller units; negative shrinks it so a
+/// printed part fits (finite).
+pub const SHAPEMEND_OPT_CLEARANCE: u32 = 101;
+/// Float option: initial learning rate of the latent fit (finite, > 0, at most 10).
+pub const SHAPEMEND_OPT_INFER_LEARNING_RATE: u32 = 102;
+/// Float option: peak learning rate of test-time training (finite, > 0, at most 10).
+pub const SHAPEMEND_OPT_TTT_LEARNING_RATE: u32 = 103;
+
+/// Largest accepted `SHAPEMEND_OPT_THREADS`.
+pub(crate) const MAX_THREADS: i64 = 1024;
+/// Largest accepted iteration or step count: a day of CPU time is far below it, a wrong value
+/// (e.g. -1 cast to unsigned) far above.
+pub(crate) const MAX_ITERATIONS: i64 = 10_000_000;
+/// Largest accepted `SHAPEMEND_OPT_POINTS_PER_ITERATION`: 16 times the default test-time
+/// training batch; larger batches need gigabytes of activations for the paper network.
+pub(crate) const MAX_POINTS_PER_ITERATION: i64 = 1 << 18;
+/// Smallest accepted `SHAPEMEND_OPT_GRID_RESOLUTION`.
+pub(crate) const MIN_GRID_RESOLUTION: i64 = 8;
+/// Largest accepted `SHAPEMEND_OPT_GRID_RESOLUTION` (the extraction's own limit).
+pub(crate) const MAX_GRID_RESOLUTION: i64 = MAX_RESOLUTION as i64;
+// The option's documentation (and so the header) names the number.
+const _: () = assert!(MAX_RESOLUTION == 1025);
+/// Largest accepted `SHAPEMEND_OPT_SAMPLE_COUNT`.
+pub(crate) const MAX_SAMPLE_COUNT: i64 = 1 << 24;
+/// Largest accepted learning rate: well past any rate that does not diverge at once.
+pub(crate) const MAX_LEARNING_RATE: f64 = 10.0;
+
+/// An opaque set of restore settings.
+#[allow(non_camel_case_types)]
+#[derive(Debug, Clone, Default)]
+pub struct shapemend_options {
+    pub(crate) options: RestoreOptions,
+}
+
+/// `value` as a count in `min..=max`, or an error naming the option.
+fn count_in(name: &str, value: i64, min: i64, max: i64) -> Result<usize, FfiError> {
+    if (min..=max).contains(&value) {
+        usize::try_from(value)
+            .map_err(|_| FfiError::invalid(format!("{name} {value} is too large")))
+    } else {
+        Err(FfiError::invalid(format!(
+            "{name} must be between {min} and {max}, not {value}"
+        )))
+    }
+}
+
+impl shapemend_options {
+    /// Sets an integer option after checking key and range; nothing changes on error.
+    pub(crate) fn set_int(&mut self, key: u32, value: i64) -> Result<(), FfiError> {
+        let o = &mut self.options;
+        match key {
+            SHAPEMEND_OPT_THREADS => o.threads = count_in("THREADS", value, 0, MAX_THREADS)?,
+            // Every 64-bit pattern is a valid seed; C hosts often write -1 for "all ones".
+            SHAPEMEND_OPT_SEED => o.seed = value as u64,
+            SHAPEMEND_OPT_INFER_ITERATIONS => {
+                o.infer_iterations = count_in("INFER_ITERATIONS", value, 1, MAX_ITERATIONS)?
+            }
+            SHAPEMEND_OPT_TTT_ITERATIONS => {
+                o.ttt_iterations = count_in("TTT_ITERATIONS", value, 0, MAX_ITERATIONS)?
+            }
+            SHAPEMEND_OPT_POINTS_PER_ITERATION => {
+                o.points_per_iteration =
+                    count_in("POINTS_PER_ITERATION", value, 1, MAX_POINTS_PER_ITERATION)?
+            }
+            SHAPEMEND_OPT_GRID_RESOLUTION => {
+                o.grid_resolution = count_in(
+                    "GRID_RESOLUTION",
+                    value,
+                    MIN_GRID_RESOLUTION,
+                    MAX_GRID_RESOLUTION,
+                )?
+            }
+            SHAPEMEND_OPT_UP_AXIS => {
+                o.up_axis = UpAxis::from_index(value).ok_or_else(|| {
+                    FfiError::invalid(format!(
+                        "UP_AXIS must be 0 (X), 1 (Y) or 2 (Z), not {value}"
+                    ))
+                })?
+            }
+            SHAPEMEND_OPT_SAMPLE_COUNT => {
+                o.sample_count = count_in("SAMPLE_COUNT", value, 2, MAX_SAMPLE_COUNT)?
+            }
+            key if float_key(key) => {
+                return Err(FfiError::invalid(format!(
+                    "option {key} takes a float: use shapemend_options_set_float"
+                )));
+            }
+            key => return Err(FfiError::invalid(format!("unknown option key {key}"))),
+        }
+        Ok(())
+    }
+
+    /// Sets a float option after checking key and range; nothing changes on error.
+    pub(crate) fn set_float(&mut self, key: u32, value: f64) -> Result<(), FfiError> {
+        if !value.is_finite() {
+            return Err(FfiError::invalid(format!(
+                "option {key} must be finite, not {value}"
+            )));
+        }
+        let learning_rate = |name: &str| {
+            if value > 0.0 && value <= MAX_LEARNING_RATE {
+                Ok(value)
+            } else {
+                Err(FfiError::invalid(format!(
+                    "{name} must be in (0, {MAX_LEARNING_RATE}], not {value}"
+                )))
+            }
+        };
+        let single = |name: &str| {
+            let narrowed = value as f32;
+            if narrowed.is_finite() {
+                Ok(narrowed)
+            } else {
+                Err(FfiError::invalid(format!(
+                    "{name} {value} does not fit a float"
+                )))
+            }
+        };
+        let o = &mut self.options;
+        match key {
+            SHAPEMEND_OPT_TTT_ALPHA => {
+                if value < 0.0 {
+                    return Err(FfiError::invalid(format!(
+                        "TTT_ALPHA must not be negative, not {value}"
+                    )));
+                }
+                o.ttt_alpha = single("TTT_ALPHA")?;
+            }
+            SHAPEMEND_OPT_CLEARANCE => o.clearance = single("CLEARANCE")?,
+            SHAPEMEND_OPT_INFER_LEARNING_RATE => {
+                o.infer_learning_rate = learning_rate("INFER_LEARNING_RATE")?
+            }
+            SHAPEMEND_OPT_TTT_LEARNING_RATE => {
+                o.ttt_learning_rate = learning_rate("TTT_LEARNING_RATE")?
+            }
+            key if int_key(key) => {
+                return Err(FfiError::invalid(format!(
+                    "option {key} takes an integer: use shapemend_options_set_int"
+                )));
+            }
+            key => return Err(FfiError::invalid(format!("unknown option key {key}"))),
+        }
+        Ok(())
+    }
+}
+
+fn int_key(key: u32) -> bool {
+    (SHAPEMEND_OPT_THREADS..=SHAPEMEND_OPT_SAMPLE_COUNT).contains(&key)
+}
+
+fn float_key(key: u32) -> bool {
+    (SHAPEMEND_OPT_TTT_ALPHA..=SHAPEMEND_OPT_TTT_LEARNING_RATE).contains(&key)
+}
+
+/// Creates an options handle holding the defaults: the interactive CPU settings of
+/// `RestoreOptions::default()` (150 fit iterations and 60 test-time training steps of 4096 points,
+/// a 129³ grid, 100 000 samples, +Y up, all cores). The reference's counts (1600 / 3000, 257³) are
+/// set key by key.
+///
+/// # Safety
+/// `out` is NULL or writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn shapemend_options_new(
+    out: *mut *mut shapemend_options,
+) -> shapemend_status {
+    guard(|| {
+        check_out(out, "out")?;
+        let handle = Box::into_raw(Box::new(shapemend_options::default()));
+        // SAFETY: checked non-NULL above.
+        unsafe { write_out(out, handle) };
+        Ok(())
+    })
+}
+
+/// Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `SHAPEMEND_OPT_SAMPLE_COUNT`). A float
+/// key, an unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT` and leaves
+/// the options unchanged.
+///
+/// # Safety
+/// `o` is NULL or a live options handle not used by another thread during the call.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn shapemend_options_set_int(
+    o: *mut shapemend_options,
+    key: u32,
+    value: i64,
+) -> shapemend_status {
+    guard(|| {
+        // SAFETY: per the function's contract.
+        let o = unsafe { o.as_mut() }.ok_or_else(|| FfiError::null("o"))?;
+        o.set_int(key, value)
+    })
+}
+
+/// Sets a float option (`SHAPEMEND_OPT_TTT_ALPHA` .. `SHAPEMEND_OPT_TTT_LEARNING_RATE`). An
+/// integer key, an unknown key, NaN, an infinity or a value out of range is
+/// `SHAPEMEND_ERR_INVALID_ARGUMENT` and leaves the options unchanged.
+///
+/// # Safety
+/// `o` is NULL or a live options handle not used by another thread during the call.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn shapemend_options_set_float(
+    o: *mut shapemend_options,
+    key: u32,
+    value: f64,
+) -> shapemend_status {
+    guard(|| {
+        // SAFETY: per the function's contract.
+        let o = unsafe { o.as_mut() }.ok_or_else(|| FfiError::null("o"))?;
+        o.set_float(key, value)
+    })
+}
+
+/// Frees an options handle; NULL is a no-op. Jobs made from it keep their own copy.
+///
+/// # Safety
+/// `o` is NULL or an options handle from this library not yet freed.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn shapemend_options_free(o: *mut shapemend_options) {
+    guard_void(|| {
+        if !o.is_null() {
+            // SAFETY: created by Box::into_raw in shapemend_options_new and not yet freed.
+            drop(unsafe { Box::from_raw(o) });
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ffi::status::*;
+    use std::ptr::null_mut;
+
+    fn new_options() -> *mut shapemend_options {
+        let mut out = null_mut();
+        assert_eq!(unsafe { shapemend_options_new(&mut out) }, SHAPEMEND_OK);
+        assert!(!out.is_null());
+        out
+    }
+
+    #[test]
+    fn defaults_are_the_engine_defaults() {
+        let o = new_options();
+        assert_eq!(unsafe { &*o }.options, RestoreOptions::default());
+        unsafe { shapemend_options_free(o) };
+        assert_eq!(
+            unsafe { shapemend_options_new(null_mut()) },
+            SHAPEMEND_ERR_NULL_ARGUMENT
+        );
+        unsafe { shapemend_options_free(null_mut()) };
+    }
+
+    #[test]
+    fn every_key_sets_its_field() {
+        let o = new_options();
+        let set_int = |key, value| unsafe { shapemend_options_set_int(o, key, value) };
+        let set_float = |key, value| unsafe { shapemend_options_set_float(o, key, value) };
+        for (key, value) in [
+            (SHAPEMEND_OPT_THREADS, 3),
+            (SHAPEMEND_OPT_SEED, -1),
+            (SHAPEMEND_OPT_INFER_ITERATIONS, 40),
+            (SHAPEMEND_OPT_TTT_ITERATIONS, 0),
+            (SHAPEMEND_OPT_POINTS_PER_ITERATION, 256),
+            (SHAPEMEND_OPT_GRID_RESOLUTION, 33),
+            (SHAPEMEND_OPT_UP_AXIS, 2),
+            (SHAPEMEND_OPT_SAMPLE_COUNT, 5000),
+        ] {
+            assert_eq!(set_int(key, value), SHAPEMEND_OK, "key {key}");
+        }
+        for (key, value) in [
+            (SHAPEMEND_OPT_TTT_ALPHA, 0.25),
+            (SHAPEMEND_OPT_CLEARANCE, -0.5),
+            (SHAPEMEND_OPT_INFER_LEARNING_RATE, 1e-2),
+            (SHAPEMEND_OPT_TTT_LEARNING_RATE, 2e-3),
+        ] {
+            assert_eq!(set_float(key, value), SHAPEMEND_OK, "key {key}");
+        }
+        let want = RestoreOptions {
+            threads: 3,
+            seed: u64::MAX,
+            infer_iterations: 40,
+            ttt_iterations: 0,
+            points_per_iteration: 256,
+            grid_resolution: 33,
+            up_axis: UpAxis::Z,
+            sample_count: 5000,
+            ttt_alpha: 0.25,
+            clearance: -0.5,
+            infer_learning_rate: 1e-2,
+            ttt_learning_rate: 2e-3,
+        };
+        assert_eq!(unsafe { &*o }.options, want);
+        unsafe { shapemend_options_free(o) };
+    }
+
+    #[test]
+    fn bad_keys_types_and_values_are_refused_without_change() {
+        let o = new_options();
+        let set_int = |key, value| unsafe { shapemend_options_set_int(o, key, value) };
+        let set_float = |key, value| unsafe { shapemend_options_set_float(o, key, value) };
+        for (key, value) in [
+            (SHAPEMEND_OPT_THREADS, -1),
+            (SHAPEMEND_OPT_THREADS, MAX_THREADS + 1),
+            (SHAPEMEND_OPT_INFER_ITERATIONS, 0),
+            (SHAPEMEND_OPT_INFER_ITERATIONS, MAX_ITERATIONS + 1),
+            (SHAPEMEND_OPT_TTT_ITERATIONS, -5),
+            (SHAPEMEND_OPT_POINTS_PER_ITERATION, 0),
+            (SHAPEMEND_OPT_GRID_RESOLUTION, 7),
+            (SHAPEMEND_OPT_GRID_RESOLUTION, MAX_GRID_RESOLUTION + 1),
+            (SHAPEMEND_OPT_UP_AXIS, 3),
+            (SHAPEMEND_OPT_UP_AXIS, -1),
+            (SHAPEMEND_OPT_SAMPLE_COUNT, 1),
+            (SHAPEMEND_OPT_TTT_ALPHA, 1),
+            (0, 1),
+            (9, 1),
+            (99, 1),
+            (u32::MAX, 1),
+        ] {
+            assert_eq!(
+                set_int(key, value),
+                SHAPEMEND_ERR_INVALID_ARGUMENT,
+                "key {key} value {value}"
+            );
+        }
+        for (key, value) in [
+            (SHAPEMEND_OPT_TTT_ALPHA, f64::NAN),
+            (SHAPEMEND_OPT_TTT_ALPHA, -0.1),
+            (SHAPEMEND_OPT_CLEARANCE, f64::INFINITY),
+            (SHAPEMEND_OPT_CLEARANCE, 1e300),
+            (SHAPEMEND_OPT_INFER_LEARNING_RATE, 0.0),
+            (SHAPEMEND_OPT_TTT_LEARNING_RATE, MAX_LEARNING_RATE * 2.0),
+            (SHAPEMEND_OPT_THREADS, 1.0),
+            (SHAPEMEND_OPT_SEED, 1.0),
+            (104, 1.0),
+        ] {
+            assert_eq!(
+                set_float(key, value),
+                SHAPEMEND_ERR_INVALID_ARGUMENT,
+                "key {key} value {value}"
+            );
+        }
+        assert_eq!(unsafe { &*o }.options, RestoreOptions::default());
+        assert_eq!(
+            unsafe { shapemend_options_set_int(null_mut(), SHAPEMEND_OPT_SEED, 1) },
+            SHAPEMEND_ERR_NULL_ARGUMENT
+        );
+        assert_eq!(
+            unsafe { shapemend_options_set_float(null_mut(), SHAPEMEND_OPT_CLEARANCE, 1.0) },
+            SHAPEMEND_ERR_NULL_ARGUMENT
+        );
+        unsafe { shapemend_options_free(o) };
+    }
+}
