@@ -9,12 +9,14 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
+use shapemend::data::dataset::{TrainingShape, VALIDATION_SEED_OFFSET, make_training_shape};
 use shapemend::data::fracture::{FractureConfig, fracture_mesh};
 use shapemend::data::shapes::{ProceduralShape, ShapeClass};
+use shapemend::eval::{EvalConfig, EvalDataset, EvalMethod, EvalProgress, evaluate, write_report};
 use shapemend::geometry::io::{MeshFormat, read_mesh, write_mesh};
 use shapemend::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, chamfer};
 use shapemend::geometry::transform::UpAxis;
-use shapemend::model::decoder::{PRESET_NAMES, Part, ShapeDecoderConfig};
+use shapemend::model::decoder::{PRESET_NAMES, Part, ShapeDecoder, ShapeDecoderConfig};
 use shapemend::model::file::ModelFile;
 use shapemend::restore::job::{Progress, RestoreJob, RestoreOptions, Stage};
 use shapemend::train::{TrainConfig, TrainHooks, TrainProgress};
@@ -92,7 +94,7 @@ enum Command {
         /// Shape class: mug, bottle, vase, table or chair.
         #[arg(long)]
         class: ShapeClass,
-        /// Architecture preset (paper, deepmend, cpu, tiny, deepsdf).
+        /// Architecture preset (paper, deepmend, cpu, cpu-wide, tiny, deepsdf).
         #[arg(long, default_value = "cpu")]
         preset: String,
         /// Fractured training shapes to generate.
@@ -116,6 +118,38 @@ enum Command {
         /// Seed of data and training.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Both learning rates halve every this many epochs (0: never; default: a quarter of
+        /// the epochs, as the reference's 500 of 2001).
+        #[arg(long)]
+        lr_halving: Option<usize>,
+        /// Validation shapes (never trained on) whose Chamfer distance after a latent fit picks
+        /// the epoch that is kept; 0 keeps the last epoch.
+        #[arg(long, default_value_t = 4)]
+        validation_shapes: usize,
+        /// Validate every this many epochs (and after the last).
+        #[arg(long, default_value_t = 10)]
+        validate_every: usize,
+        /// Write a resumable checkpoint here every `--checkpoint-every` epochs.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Epochs between checkpoints.
+        #[arg(long, default_value_t = 10)]
+        checkpoint_every: usize,
+        /// Continue the run saved in `--checkpoint` (same data flags; `--epochs` may be raised).
+        #[arg(long)]
+        resume: bool,
+        /// Train only the complete-shape network (the DeepSDF-style baseline of `eval`).
+        #[arg(long)]
+        no_break: bool,
+        /// Adam learning rate of the networks at epoch 1 (reference 5e-4).
+        #[arg(long, default_value_t = 5e-4)]
+        network_lr: f64,
+        /// Adam learning rate of the training codes at epoch 1 (reference 1e-3).
+        #[arg(long, default_value_t = 1e-3)]
+        code_lr: f64,
+        /// Worker threads (0: all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
         /// Output model file (.smm).
         #[arg(long)]
         out: PathBuf,
@@ -154,6 +188,69 @@ enum Command {
         /// Seed of the restore.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Peak learning rate of test-time training.
+        #[arg(long)]
+        ttt_learning_rate: Option<f64>,
+        /// Start from the reference settings (1600 fit iterations, 3000 TTT steps, 257³ grid,
+        /// 500k samples: hours on a CPU) instead of the interactive ones.
+        #[arg(long)]
+        reference: bool,
+        /// Worker threads (0: all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Evaluate restoration methods on procedural test shapes (never trained on): Markdown
+    /// tables, a CSV row per object and method, and cumulative error curves (PNG).
+    Eval {
+        /// Classes, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "mug,vase,bottle,table")]
+        classes: Vec<ShapeClass>,
+        /// Data sets, comma-separated: 1 (5–20 % removed), 2 (45–55 %).
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        datasets: Vec<u32>,
+        /// Test objects per class and data set.
+        #[arg(long, default_value_t = 10)]
+        objects: usize,
+        /// Our model per class; `{class}` is replaced by the class name.
+        #[arg(long, default_value = "models/{class}.smm")]
+        model: String,
+        /// The DeepSDF-style baseline model per class (trained with `train --no-break`).
+        #[arg(long)]
+        baseline: Option<String>,
+        /// A `deepmend`-preset model per class.
+        #[arg(long)]
+        deepmend: Option<String>,
+        /// Latent-fit iterations (default: the interactive setting).
+        #[arg(long)]
+        iterations: Option<usize>,
+        /// Test-time-training steps (default: the interactive setting).
+        #[arg(long)]
+        ttt_iterations: Option<usize>,
+        /// Marching-cubes nodes per axis.
+        #[arg(long)]
+        resolution: Option<usize>,
+        /// Base seed of the test shapes (below 2^32).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory (eval.md, eval.csv, eval-curves.png).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Render a fractured part (grey) and its restoration (coloured) from four views to a PNG.
+    Render {
+        /// The fractured mesh.
+        fractured: PathBuf,
+        /// The restoration mesh.
+        restoration: PathBuf,
+        /// Output PNG.
+        #[arg(short = 'o', long = "output")]
+        output: PathBuf,
+        /// The meshes' up axis: x, y or z.
+        #[arg(long, default_value = "y", value_parser = parse_up)]
+        up: UpAxis,
+        /// Image width and height in pixels.
+        #[arg(long, default_value_t = 800)]
+        size: u32,
     },
     /// Chamfer distance and normal consistency of two meshes, as one JSON object.
     Chamfer {
@@ -195,6 +292,15 @@ fn parse_up(s: &str) -> Result<UpAxis, String> {
         "y" => Ok(UpAxis::Y),
         "z" => Ok(UpAxis::Z),
         _ => Err(format!("up axis must be x, y or z, got {s:?}")),
+    }
+}
+
+/// A line above the bar, or on stderr when the bar is hidden (no terminal), so logs keep it.
+fn say(bar: &ProgressBar, line: String) {
+    if bar.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        bar.println(line);
     }
 }
 
@@ -259,11 +365,22 @@ fn run(command: Command) -> CliResult {
             shapes_per_batch,
             points_per_shape,
             seed,
+            lr_halving,
+            validation_shapes,
+            validate_every,
+            checkpoint,
+            checkpoint_every,
+            resume,
+            no_break,
+            network_lr,
+            code_lr,
+            threads,
             out,
         } => {
             let data = TrainData {
                 class,
                 shapes,
+                validation_shapes,
                 removed,
                 samples,
                 seed,
@@ -273,9 +390,26 @@ fn run(command: Command) -> CliResult {
                 shapes_per_batch,
                 points_per_shape,
                 seed,
-                ..TrainConfig::default()
+                threads,
+                network_lr,
+                code_lr,
+                lr_halving_epochs: lr_halving.unwrap_or(epochs.div_ceil(4)),
+                validate_every: if validation_shapes > 0 {
+                    validate_every
+                } else {
+                    0
+                },
+                checkpoint_every: if checkpoint.is_some() {
+                    checkpoint_every
+                } else {
+                    0
+                },
+                checkpoint_path: checkpoint,
             };
-            train(&data, &preset, &config, &out)
+            if resume && config.checkpoint_path.is_none() {
+                return Err("--resume needs --checkpoint".into());
+            }
+            train(&data, &preset, no_break, &config, resume, &out)
         }
         Command::Restore {
             model,
@@ -289,10 +423,18 @@ fn run(command: Command) -> CliResult {
             clearance,
             up,
             seed,
+            reference,
+            threads,
+            ttt_learning_rate,
         } => {
-            let defaults = RestoreOptions::default();
+            let defaults = if reference {
+                RestoreOptions::reference()
+            } else {
+                RestoreOptions::default()
+            };
             let options = RestoreOptions {
                 seed,
+                threads,
                 up_axis: up,
                 clearance,
                 infer_iterations: iterations.unwrap_or(defaults.infer_iterations),
@@ -302,9 +444,72 @@ fn run(command: Command) -> CliResult {
                     ttt_iterations.unwrap_or(defaults.ttt_iterations)
                 },
                 grid_resolution: resolution.unwrap_or(defaults.grid_resolution),
+                ttt_learning_rate: ttt_learning_rate.unwrap_or(defaults.ttt_learning_rate),
                 ..defaults
             };
             restore(&model, &fractured, &output, complete.as_deref(), options)
+        }
+        Command::Eval {
+            classes,
+            datasets,
+            objects,
+            model,
+            baseline,
+            deepmend,
+            iterations,
+            ttt_iterations,
+            resolution,
+            seed,
+            out,
+        } => {
+            let defaults = RestoreOptions::default();
+            let options = RestoreOptions {
+                infer_iterations: iterations.unwrap_or(defaults.infer_iterations),
+                ttt_iterations: ttt_iterations.unwrap_or(defaults.ttt_iterations),
+                grid_resolution: resolution.unwrap_or(defaults.grid_resolution),
+                ..defaults
+            };
+            let datasets = datasets
+                .iter()
+                .map(|&n| {
+                    EvalDataset::from_number(n)
+                        .ok_or_else(|| format!("unknown data set {n}: use 1 or 2"))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let config = EvalConfig {
+                classes,
+                datasets,
+                objects_per_class: objects,
+                base_seed: seed,
+                ..EvalConfig::default()
+            };
+            let mut methods = EvalMethod::standard(
+                baseline.as_deref(),
+                deepmend.as_deref(),
+                Some(&model),
+                &options,
+            );
+            eval(&config, &mut methods, &out)
+        }
+        Command::Render {
+            fractured,
+            restoration,
+            output,
+            up,
+            size,
+        } => {
+            let fractured = read_mesh(&fractured)?;
+            let restoration = read_mesh(&restoration)?;
+            shapemend::render::render_restoration_png(
+                &fractured,
+                &restoration,
+                up,
+                size,
+                size,
+                &output,
+            )?;
+            println!("wrote {}", output.display());
+            Ok(())
         }
         Command::Chamfer {
             a,
@@ -438,56 +643,153 @@ fn dataset(
 struct TrainData {
     class: ShapeClass,
     shapes: usize,
+    validation_shapes: usize,
     removed: (f32, f32),
     samples: usize,
     seed: u64,
 }
 
-fn train(data: &TrainData, preset: &str, config: &TrainConfig, out: &Path) -> CliResult {
+/// Latent-fit settings of a validation: a fraction of a restore's, enough to rank epochs.
+fn validation_options(seed: u64) -> RestoreOptions {
+    RestoreOptions {
+        seed,
+        infer_iterations: 60,
+        ttt_iterations: 0,
+        points_per_iteration: 2000,
+        grid_resolution: 40,
+        sample_count: 20_000,
+        ..RestoreOptions::default()
+    }
+}
+
+/// Chamfer distance a validation charges for a restore that produced no surface (far above any
+/// real distance of shapes inside the unit cube).
+const VALIDATION_FAILURE_CD: f64 = 1.0;
+
+/// Mean over `shapes` of CD(C) + CD(R) (2000 points, METHOD §7) after a latent fit to F alone.
+fn validation_score(model: &ShapeDecoder, shapes: &[TrainingShape], seed: u64) -> f64 {
+    let mut total = 0.0;
+    for shape in shapes {
+        let mut job = RestoreJob::new(model, validation_options(seed));
+        let mut quiet = |_: &Progress| true;
+        if job.set_fractured_mesh(&shape.meshes.fractured).is_err()
+            || job.infer(&mut quiet).is_err()
+        {
+            total += 2.0 * VALIDATION_FAILURE_CD;
+            continue;
+        }
+        for (part, truth) in [
+            (Part::Complete, &shape.meshes.complete),
+            (Part::Restoration, &shape.meshes.restoration),
+        ] {
+            total += job
+                .extract(part, &mut quiet)
+                .ok()
+                .and_then(|mesh| chamfer(&mesh, truth, DEFAULT_CHAMFER_SAMPLES, seed).ok())
+                .map_or(VALIDATION_FAILURE_CD, |report| report.chamfer);
+        }
+    }
+    total / shapes.len().max(1) as f64
+}
+
+/// Generates and fractures `count` shapes with seeds `first_seed + i`, in parallel.
+fn make_shapes(
+    data: &TrainData,
+    first_seed: u64,
+    count: usize,
+    what: &str,
+) -> Result<Vec<TrainingShape>, Box<dyn std::error::Error>> {
+    let fracture = FractureConfig {
+        removed: data.removed.0..=data.removed.1,
+        ..FractureConfig::default()
+    };
+    let bar = progress_bar(count as u64, what);
+    let shapes = (0..count)
+        .into_par_iter()
+        .map(|i| {
+            let shape =
+                make_training_shape(data.class, first_seed + i as u64, &fracture, data.samples);
+            bar.inc(1);
+            shape
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    bar.finish();
+    Ok(shapes)
+}
+
+fn train(
+    data: &TrainData,
+    preset: &str,
+    no_break: bool,
+    config: &TrainConfig,
+    resume: bool,
+    out: &Path,
+) -> CliResult {
     let architecture = ShapeDecoderConfig::preset(preset).ok_or_else(|| {
         format!(
             "unknown preset {preset:?}; presets: {}",
             PRESET_NAMES.join(", ")
         )
     })?;
-    let fracture = FractureConfig {
-        removed: data.removed.0..=data.removed.1,
-        ..FractureConfig::default()
+    let architecture = if no_break {
+        architecture.without_break()
+    } else {
+        architecture
     };
-    let bar = progress_bar(data.shapes as u64, "data");
-    let sets = (0..data.shapes)
-        .into_par_iter()
-        .map(|i| {
-            let shape = shapemend::data::dataset::make_training_shape(
-                data.class,
-                data.seed + i as u64,
-                &fracture,
-                data.samples,
-            );
-            bar.inc(1);
-            shape.map(|s| s.samples)
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    bar.finish();
+    let sets: Vec<_> = make_shapes(data, data.seed, data.shapes, "data")?
+        .into_iter()
+        .map(|shape| shape.samples)
+        .collect();
+    let validation = make_shapes(
+        data,
+        VALIDATION_SEED_OFFSET + data.seed,
+        data.validation_shapes,
+        "validation",
+    )?;
     let start = Instant::now();
     let bar = progress_bar(config.epochs as u64, "train");
     let mut on_step = |p: &TrainProgress| {
         bar.set_position(p.epoch as u64 - 1);
         bar.set_message(format!("loss {:.4}", p.loss));
+        if p.step == p.steps_per_epoch && (p.epoch.is_multiple_of(10) || p.epoch == p.epochs) {
+            say(
+                &bar,
+                format!(
+                    "epoch {}: loss {:.4} ({:.0} s)",
+                    p.epoch,
+                    p.loss,
+                    start.elapsed().as_secs_f64()
+                ),
+            );
+        }
+    };
+    let mut best: Option<(usize, f64)> = None;
+    let mut validate = |model: &ShapeDecoder, epoch: usize| {
+        let score = validation_score(model, &validation, data.seed);
+        if best.is_none_or(|(_, b)| score < b) {
+            best = Some((epoch, score));
+        }
+        say(
+            &bar,
+            format!(
+                "epoch {epoch}: validation CD(C)+CD(R) {:.2} ×1e-4",
+                score * 1e4
+            ),
+        );
+        score
     };
     let hooks = TrainHooks {
         progress: Some(&mut on_step),
         cancel: None,
-        validate: None,
+        validate: (!validation.is_empty()).then_some(&mut validate as _),
     };
-    let outcome = shapemend::train::train(
-        &sets,
-        &architecture,
-        config,
-        &burn::prelude::Device::flex(),
-        hooks,
-    )?;
+    let device = burn::prelude::Device::flex();
+    let outcome = match (&config.checkpoint_path, resume) {
+        (Some(path), true) => shapemend::train::resume(path, &sets, config, &device, hooks)?,
+        _ => shapemend::train::train(&sets, &architecture, config, &device, hooks)?,
+    };
     bar.finish();
+    let summary = outcome.summary.clone();
     let file = ModelFile::new(
         outcome.decoder,
         data.class.name(),
@@ -496,11 +798,38 @@ fn train(data: &TrainData, preset: &str, config: &TrainConfig, out: &Path) -> Cl
     );
     file.save(out)?;
     println!(
-        "trained {} ({preset}) on {} shapes in {:.0} s; wrote {}",
+        "trained {} ({preset}, {} parameters) on {} shapes for {} epochs in {:.0} s; kept epoch {}{}; wrote {}",
         data.class.name(),
+        architecture.parameter_count(),
         sets.len(),
+        summary.epochs,
         start.elapsed().as_secs_f64(),
+        summary.kept_epoch,
+        summary
+            .validation_cd
+            .map(|cd| format!(" (validation CD(C)+CD(R) {:.2} ×1e-4)", cd * 1e4))
+            .unwrap_or_default(),
         out.display()
+    );
+    Ok(())
+}
+
+fn eval(config: &EvalConfig, methods: &mut [EvalMethod], out: &Path) -> CliResult {
+    let objects = config.classes.len() * config.datasets.len() * config.objects_per_class;
+    let bar = progress_bar(objects as u64, "eval");
+    let report = evaluate(config, methods, &mut |p: &EvalProgress| {
+        bar.set_position(p.objects_done as u64);
+        bar.set_message(format!("{} {}", p.class.name(), p.object));
+        true
+    })?;
+    bar.finish();
+    let files = write_report(&report, out)?;
+    println!("{}", report.markdown());
+    println!(
+        "wrote {}, {}, {}",
+        files.markdown.display(),
+        files.csv.display(),
+        files.curves.display()
     );
     Ok(())
 }

@@ -40,6 +40,15 @@ pub const MANIFEST_FORMAT: u32 = 1;
 /// Name of the manifest file in a data set directory.
 pub const MANIFEST_FILE: &str = "manifest.json";
 
+/// Shape seeds of data made on the fly (training, `shapemend train` and `shapemend eval` without
+/// a data set directory): training shape `i` of base seed `s` has seed `s + i`, validation shape
+/// `i` has `VALIDATION_SEED_OFFSET + s + i`, test shape `i` has `TEST_SEED_OFFSET + s + i`, so the
+/// three never overlap for any base seed below 2³² and any count below 2³².
+pub const VALIDATION_SEED_OFFSET: u64 = 1 << 32;
+
+/// See [`VALIDATION_SEED_OFFSET`]; the shipped examples are test shapes of this range too.
+pub const TEST_SEED_OFFSET: u64 = 2 << 32;
+
 /// Stream of [`mix_seed`] that turns a shape seed into its fracture seed.
 const FRACTURE_SEED_STREAM: u64 = 0x000f_7ac7;
 

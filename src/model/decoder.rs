@@ -262,7 +262,7 @@ pub struct ShapeDecoderConfig {
 }
 
 /// Names accepted by [`ShapeDecoderConfig::preset`].
-pub const PRESET_NAMES: [&str; 5] = ["paper", "deepmend", "cpu", "tiny", "deepsdf"];
+pub const PRESET_NAMES: [&str; 6] = ["paper", "deepmend", "cpu", "cpu-wide", "tiny", "deepsdf"];
 
 impl ShapeDecoderConfig {
     /// The paper's model (GPU scale): z 200/200, f 8×512 with a Concat skip at layer 4 (layer 4
@@ -283,10 +283,21 @@ impl ShapeDecoderConfig {
         }
     }
 
-    /// A proposal for training on two CPU cores: z 64/32, f 6×256 with a Replace skip at layer 3,
-    /// g 4×256, dropout 0.1; about a sixth of the paper's parameters. The final choice is the
-    /// lead's, by measurement.
+    /// The shipped CPU model, chosen by measurement on two cores (models/README.md): z 64/32,
+    /// f 6×128 with a Replace skip at layer 3, g 4×128, no dropout (a class gets about a hundred
+    /// epochs on a CPU, where dropout only slows the fit down).
     pub fn cpu() -> Self {
+        Self {
+            complete: DecoderConfig::plain(64, 128, 6)
+                .with_skip(3, SkipStyle::Replace)
+                .with_dropout(0.0),
+            break_: Some(DecoderConfig::plain(32, 128, 4).with_dropout(0.0)),
+        }
+    }
+
+    /// The CPU layout at twice the width (f 6×256, g 4×256, z 64/32, dropout 0.1): the larger
+    /// peer against which the `cpu` preset's Chamfer cost is measured.
+    pub fn cpu_wide() -> Self {
         Self {
             complete: DecoderConfig::plain(64, 256, 6)
                 .with_skip(3, SkipStyle::Replace)
@@ -320,6 +331,7 @@ impl ShapeDecoderConfig {
             "paper" => Some(Self::paper()),
             "deepmend" => Some(Self::deepmend()),
             "cpu" => Some(Self::cpu()),
+            "cpu-wide" => Some(Self::cpu_wide()),
             "tiny" => Some(Self::tiny()),
             "deepsdf" => Some(Self::deepsdf()),
             _ => None,
@@ -1114,7 +1126,7 @@ mod tests {
     #[test]
     fn built_networks_have_the_configured_parameter_count() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        for name in ["deepmend", "cpu", "tiny", "deepsdf"] {
+        for name in ["deepmend", "cpu", "cpu-wide", "tiny", "deepsdf"] {
             let config = ShapeDecoderConfig::preset(name).unwrap();
             let model = config.init(&device(), &mut rng).unwrap();
             assert_eq!(model.parameter_count(), config.parameter_count(), "{name}");

@@ -34,8 +34,9 @@ const NEAR_SURFACE_SIGMA: f32 = 0.01;
 /// Components of a restoration smaller than this share of the largest one are dropped as specks.
 const MIN_COMPONENT_SHARE: f32 = 0.05;
 
-/// Settings of a job; the defaults are the reference's (those of [`FitConfig`], [`TttConfig`]
-/// and [`ExtractConfig`]).
+/// Settings of a job. The defaults are the interactive CPU settings (a few seconds per stage on
+/// two cores with the `cpu` preset, measured in README.md); [`RestoreOptions::reference`] gives the
+/// reference's iteration counts, point counts and grid (METHOD.md §4–5, §7).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RestoreOptions {
     /// Worker threads for sampling and the clearance offset; 0 uses rayon's global pool (all
@@ -68,8 +69,40 @@ pub struct RestoreOptions {
     pub sample_count: usize,
 }
 
+/// Latent-fit iterations of the interactive settings (reference 1600).
+pub const FAST_INFER_ITERATIONS: usize = 150;
+/// Test-time training steps of the interactive settings (reference 3000).
+pub const FAST_TTT_ITERATIONS: usize = 60;
+/// Points per fit iteration and TTT step of the interactive settings (reference 8000 / 16384).
+pub const FAST_POINTS_PER_ITERATION: usize = 4096;
+/// Grid nodes per axis of the interactive settings: 128 cells (reference 256).
+pub const FAST_GRID_RESOLUTION: usize = 129;
+/// Samples drawn from a fractured mesh by the interactive settings.
+pub const FAST_SAMPLE_COUNT: usize = 100_000;
+/// Peak test-time training rate of the interactive settings (reference 5e-3 over 3000 steps;
+/// with 60 steps and a 6-step warm-up that rate wrecks the fitted networks: on the shipped mug
+/// example CD(R) ×1e-4 was empty at 5e-3, 145 at 1e-3, 73 at 2e-4 against 106 without TTT).
+pub const FAST_TTT_LEARNING_RATE: f64 = 2e-4;
+
 impl Default for RestoreOptions {
     fn default() -> Self {
+        Self {
+            infer_iterations: FAST_INFER_ITERATIONS,
+            ttt_iterations: FAST_TTT_ITERATIONS,
+            points_per_iteration: FAST_POINTS_PER_ITERATION,
+            grid_resolution: FAST_GRID_RESOLUTION,
+            sample_count: FAST_SAMPLE_COUNT,
+            ttt_learning_rate: FAST_TTT_LEARNING_RATE,
+            ..Self::reference()
+        }
+    }
+}
+
+impl RestoreOptions {
+    /// The reference settings: those of [`FitConfig`], [`TttConfig`] and [`ExtractConfig`]
+    /// defaults (1600 fit iterations of 8000 points, 3000 TTT steps, a 257³ grid) and 500k
+    /// samples of a fractured mesh.
+    pub fn reference() -> Self {
         let fit = FitConfig::default();
         let ttt = TttConfig::default();
         let extract = ExtractConfig::default();
@@ -785,5 +818,98 @@ mod tests {
         );
         let (plain_box, shrunk_box) = (plain.bbox(), shrunk.bbox());
         assert!(shrunk_box.extent().max_element() < plain_box.extent().max_element());
+    }
+
+    /// The ground-truth restoration of [`caller_broken_sphere`]: the cap x > cut, in the same
+    /// caller frame.
+    fn caller_sphere_cap() -> Mesh {
+        struct Cap;
+        impl Occupancy for Cap {
+            fn contains(&self, p: Vec3) -> bool {
+                self.signed_distance(p) < 0.0
+            }
+        }
+        impl Solid for Cap {
+            fn signed_distance(&self, p: Vec3) -> f32 {
+                (p.length() - 0.33).max(0.08 - p.x)
+            }
+            fn bounds(&self) -> Aabb {
+                Aabb::new(Vec3::splat(-0.33), Vec3::splat(0.33))
+            }
+        }
+        let to_y_up = UpAxis::Z.rotation_to_y_up();
+        mesh_solid(&Cap, &GridSpec::cube(0.5, 41))
+            .mapped(|p| to_y_up.transpose() * p * 100.0 + Vec3::splat(50.0))
+    }
+
+    #[test]
+    fn ttt_lowers_the_restoration_chamfer_distance() {
+        use crate::geometry::metrics::chamfer;
+        let (model, _) = trained_tiny();
+        let truth = caller_sphere_cap();
+        let options = RestoreOptions {
+            ttt_iterations: 60,
+            ..quick_options()
+        };
+        let mut job = RestoreJob::new(model, options);
+        job.set_fractured_mesh(&caller_broken_sphere()).unwrap();
+        job.infer(&mut keep_going).unwrap();
+        let score = |job: &mut RestoreJob| {
+            let mesh = job.extract(Part::Restoration, &mut keep_going).unwrap();
+            chamfer(&mesh, &truth, 2000, 5).unwrap().chamfer
+        };
+        let before = score(&mut job);
+        job.ttt(&mut keep_going).unwrap();
+        let after = score(&mut job);
+        assert!(after < before, "CD(R) after TTT {after} vs before {before}");
+    }
+
+    #[test]
+    fn a_real_mesh_broken_by_the_fracture_tool_restores_in_its_frame() {
+        use crate::data::fracture::{FractureConfig, fracture_mesh};
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../shared/data/real-meshes/Mug/D00172.obj"
+        );
+        if !std::path::Path::new(path).exists() {
+            eprintln!("skipped: {path} is absent (the shared data is not part of a clone)");
+            return;
+        }
+        // The shipped mug model (committed beside the code), on a real mug.
+        let model_path = concat!(env!("CARGO_MANIFEST_DIR"), "/models/mug.smm");
+        let file = crate::model::file::ModelFile::load(
+            std::path::Path::new(model_path),
+            &burn::tensor::Device::flex(),
+        )
+        .unwrap();
+        let model = file.decoder();
+        let mesh = crate::geometry::io::read_mesh(std::path::Path::new(path)).unwrap();
+        // The caller's frame: millimetres, Z up, off the origin.
+        let to_y_up = UpAxis::Z.rotation_to_y_up();
+        let scale = 120.0 / mesh.bbox().extent().max_element();
+        let caller = mesh.mapped(|p| to_y_up.transpose() * p * scale + Vec3::new(30.0, -20.0, 5.0));
+        let config = FractureConfig {
+            resolution: 64,
+            samples: 1000,
+            ..FractureConfig::default()
+        };
+        let broken = fracture_mesh(&caller, &config, 2).unwrap();
+        let mut job = RestoreJob::new(model, quick_options());
+        job.set_fractured_mesh(&broken.fractured).unwrap();
+        job.run(&mut keep_going).unwrap();
+        let restoration = job.extract(Part::Restoration, &mut keep_going).unwrap();
+        assert!(!restoration.is_empty());
+        assert!(restoration.topology().is_watertight());
+        assert!(restoration.volume() > 0.0);
+        let bbox = broken.fractured.bbox();
+        let grown = Aabb::new(
+            bbox.min - bbox.extent() * 0.5,
+            bbox.max + bbox.extent() * 0.5,
+        );
+        let found = restoration.bbox();
+        assert!(
+            grown.contains(found.min) && grown.contains(found.max),
+            "{found:?} vs fractured input {bbox:?}"
+        );
     }
 }
