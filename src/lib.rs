@@ -9,9 +9,12 @@
 //! - [`model`], [`train`], [`restore`]: the networks, their training and the restore pipeline;
 //! - [`ffi`]: the stable C API.
 
+pub mod bench;
 pub mod data;
+pub mod eval;
 pub mod ffi;
 pub mod geometry;
 pub mod model;
+pub mod render;
 pub mod restore;
 pub mod train;

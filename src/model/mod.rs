@@ -3,4 +3,5 @@
 
 pub mod decoder;
 pub mod file;
+pub mod fused;
 pub mod loss;

@@ -1,0 +1,569 @@
+//! The methods under evaluation: model files with restore options, or custom restorers; and how
+//! they are run on one object (two methods on one model share a latent fit).
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use burn::tensor::Device;
+
+use super::baseline::baseline_restoration;
+use super::{EvalError, Prediction, Restorer, without_ttt};
+use crate::data::shapes::ShapeClass;
+use crate::geometry::{Mesh, UpAxis};
+use crate::model::decoder::Part;
+use crate::model::file::ModelFile;
+use crate::restore::job::{JobError, Progress, RestoreJob, RestoreOptions};
+
+/// Replaced by the class name in a model path pattern (`models/{class}.smm`).
+pub const CLASS_PLACEHOLDER: &str = "{class}";
+
+/// How a model file's networks turn F into C and R.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelKind {
+    /// A model without break network (DeepSDF-style): the latent fit explains F with the complete
+    /// network alone; R is the extracted C minus F.
+    Baseline,
+    /// A model with both networks: C and R are extracted from o_C and o_R.
+    Networks,
+}
+
+/// A method given by a model file per class and restore options.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelMethod {
+    /// How the model is used.
+    pub kind: ModelKind,
+    /// Path of the model file; [`CLASS_PLACEHOLDER`] is replaced by the class name.
+    pub model: String,
+    /// Restore settings. The evaluation overrides the up axis (test shapes are Y-up) and the
+    /// clearance (0: the extracted surface is what is scored).
+    pub options: RestoreOptions,
+}
+
+impl ModelMethod {
+    /// The model file of `class`.
+    pub fn path_for(&self, class: ShapeClass) -> PathBuf {
+        PathBuf::from(self.model.replace(CLASS_PLACEHOLDER, class.name()))
+    }
+
+    /// The options a restore runs with.
+    fn effective_options(&self) -> RestoreOptions {
+        let options = RestoreOptions {
+            up_axis: UpAxis::Y,
+            clearance: 0.0,
+            ..self.options.clone()
+        };
+        match self.kind {
+            ModelKind::Baseline => without_ttt(&options),
+            ModelKind::Networks => options,
+        }
+    }
+}
+
+/// Where a method's predictions come from.
+pub enum MethodSource {
+    /// A model file per class.
+    Model(ModelMethod),
+    /// Not available; every row of the method is skipped with this reason.
+    Absent(String),
+    /// Another restorer.
+    Custom(Box<dyn Restorer>),
+}
+
+impl std::fmt::Debug for MethodSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Model(method) => f.debug_tuple("Model").field(method).finish(),
+            Self::Absent(reason) => f.debug_tuple("Absent").field(reason).finish(),
+            Self::Custom(_) => f.write_str("Custom(..)"),
+        }
+    }
+}
+
+/// A method of the comparison: a label for the tables and where its predictions come from.
+#[derive(Debug)]
+pub struct EvalMethod {
+    /// Name in tables, CSV and legends (unique within an evaluation).
+    pub label: String,
+    /// Its predictions' source.
+    pub source: MethodSource,
+}
+
+impl EvalMethod {
+    /// Label of the DeepSDF-style baseline.
+    pub const BASELINE: &'static str = "DeepSDF-style";
+    /// Label of DeepMend.
+    pub const DEEPMEND: &'static str = "DeepMend";
+    /// Label of our method without test-time training.
+    pub const OURS_WITHOUT_TTT: &'static str = "ours w/o TTT";
+    /// Label of our method with test-time training.
+    pub const OURS_WITH_TTT: &'static str = "ours w/ TTT";
+
+    /// (a) The DeepSDF-style baseline: `model` has no break network; never test-time trained.
+    pub fn deepsdf_baseline(model: Option<&str>, options: &RestoreOptions) -> Self {
+        Self::from_model(Self::BASELINE, ModelKind::Baseline, model, options)
+    }
+
+    /// (b) DeepMend: a `deepmend`-preset model, restored without test-time training.
+    pub fn deepmend(model: Option<&str>, options: &RestoreOptions) -> Self {
+        Self::from_model(
+            Self::DEEPMEND,
+            ModelKind::Networks,
+            model,
+            &without_ttt(options),
+        )
+    }
+
+    /// (c) Ours without test-time training.
+    pub fn ours_without_ttt(model: Option<&str>, options: &RestoreOptions) -> Self {
+        Self::from_model(
+            Self::OURS_WITHOUT_TTT,
+            ModelKind::Networks,
+            model,
+            &without_ttt(options),
+        )
+    }
+
+    /// (d) Ours with test-time training; absent when `options` asks for no steps, since it
+    /// would only repeat (c).
+    pub fn ours_with_ttt(model: Option<&str>, options: &RestoreOptions) -> Self {
+        if model.is_some() && options.ttt_iterations == 0 {
+            return Self {
+                label: Self::OURS_WITH_TTT.into(),
+                source: MethodSource::Absent("the options ask for 0 test-time steps".into()),
+            };
+        }
+        Self::from_model(Self::OURS_WITH_TTT, ModelKind::Networks, model, options)
+    }
+
+    /// The paper's four methods, (a)–(d), each present where its model pattern is given; (c)
+    /// and (d) use the same model, `ours`.
+    pub fn standard(
+        baseline: Option<&str>,
+        deepmend: Option<&str>,
+        ours: Option<&str>,
+        options: &RestoreOptions,
+    ) -> Vec<Self> {
+        vec![
+            Self::deepsdf_baseline(baseline, options),
+            Self::deepmend(deepmend, options),
+            Self::ours_without_ttt(ours, options),
+            Self::ours_with_ttt(ours, options),
+        ]
+    }
+
+    /// A method whose predictions come from `restorer`.
+    pub fn custom(label: impl Into<String>, restorer: Box<dyn Restorer>) -> Self {
+        Self {
+            label: label.into(),
+            source: MethodSource::Custom(restorer),
+        }
+    }
+
+    fn from_model(
+        label: &str,
+        kind: ModelKind,
+        model: Option<&str>,
+        options: &RestoreOptions,
+    ) -> Self {
+        let source = match model {
+            Some(model) => MethodSource::Model(ModelMethod {
+                kind,
+                model: model.to_string(),
+                options: options.clone(),
+            }),
+            None => MethodSource::Absent("no model file given".into()),
+        };
+        Self {
+            label: label.to_string(),
+            source,
+        }
+    }
+
+    /// Checks the label.
+    pub(super) fn validate(&self) -> Result<(), EvalError> {
+        if self.label.trim().is_empty() {
+            return Err(EvalError::InvalidConfig(
+                "a method has an empty label".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What became of one method on one object.
+pub(super) enum Outcome {
+    /// The method did not run.
+    Skipped(String),
+    /// The restore failed before anything could be extracted.
+    Failed { error: JobError, seconds: f64 },
+    /// Meshes (or per-part errors) to score.
+    Predicted {
+        prediction: Prediction,
+        seconds: f64,
+    },
+}
+
+/// How each method runs for one class.
+enum Entry {
+    Skipped(String),
+    Custom,
+    Model { group: usize },
+}
+
+/// Methods that run in one restore job: the same model file and options up to the number of
+/// test-time steps, at most one of them with test-time training.
+struct Group {
+    model: usize,
+    kind: ModelKind,
+    /// Options of the job; `ttt_iterations` is the trained member's (0 without one).
+    options: RestoreOptions,
+    without_ttt: Vec<usize>,
+    with_ttt: Option<usize>,
+    /// The members' labels, for progress reports.
+    label: String,
+}
+
+/// The methods made ready for one class: model files loaded and checked, shared fits found.
+pub(super) struct PreparedMethods {
+    entries: Vec<Entry>,
+    groups: Vec<Group>,
+    models: Vec<ModelFile>,
+    descriptions: Vec<String>,
+}
+
+/// Loads and checks every method's model for `class` (test shapes `test_seeds`).
+pub(super) fn prepare(
+    methods: &[EvalMethod],
+    class: ShapeClass,
+    test_seeds: &std::ops::Range<u64>,
+) -> PreparedMethods {
+    let device = Device::flex();
+    let mut prepared = PreparedMethods {
+        entries: Vec::with_capacity(methods.len()),
+        groups: Vec::new(),
+        models: Vec::new(),
+        descriptions: Vec::with_capacity(methods.len()),
+    };
+    let mut loaded: HashMap<PathBuf, Result<usize, String>> = HashMap::new();
+    for (index, method) in methods.iter().enumerate() {
+        let (entry, description) = match &method.source {
+            MethodSource::Absent(reason) => {
+                (Entry::Skipped(reason.clone()), format!("absent ({reason})"))
+            }
+            MethodSource::Custom(_) => (Entry::Custom, "custom restorer".to_string()),
+            MethodSource::Model(spec) => {
+                let path = spec.path_for(class);
+                let model = loaded
+                    .entry(path.clone())
+                    .or_insert_with(|| match ModelFile::load(&path, &device) {
+                        Ok(file) => {
+                            prepared.models.push(file);
+                            Ok(prepared.models.len() - 1)
+                        }
+                        Err(error) => Err(format!("model file {}: {error}", path.display())),
+                    })
+                    .clone();
+                match model.and_then(|m| {
+                    check_model(&prepared.models[m], spec.kind, class, test_seeds).map(|()| m)
+                }) {
+                    Err(reason) => (
+                        Entry::Skipped(reason.clone()),
+                        format!("{} (skipped: {reason})", path.display()),
+                    ),
+                    Ok(model) => {
+                        let description = describe(&path, &prepared.models[model], spec);
+                        let group = prepared.join_group(index, &method.label, model, spec);
+                        (Entry::Model { group }, description)
+                    }
+                }
+            }
+        };
+        prepared.entries.push(entry);
+        prepared.descriptions.push(description);
+    }
+    prepared
+}
+
+/// Why a model cannot serve as `kind` for `class`, if it cannot.
+fn check_model(
+    file: &ModelFile,
+    kind: ModelKind,
+    class: ShapeClass,
+    test_seeds: &std::ops::Range<u64>,
+) -> Result<(), String> {
+    let header = file.header();
+    let has_break = header.architecture.break_.is_some();
+    match (kind, has_break) {
+        (ModelKind::Baseline, true) => {
+            return Err(
+                "the DeepSDF-style baseline needs a model without a break network".to_string(),
+            );
+        }
+        (ModelKind::Networks, false) => {
+            return Err("this method needs a model with a break network".to_string());
+        }
+        _ => {}
+    }
+    if header.class_name != class.name() {
+        return Err(format!(
+            "the model was trained for class {:?}, not {class}",
+            header.class_name
+        ));
+    }
+    let first = header.training.seed;
+    let end = first.saturating_add(header.training.shapes as u64);
+    if first < test_seeds.end && test_seeds.start < end {
+        return Err(format!(
+            "the model's training shapes (seeds {first}..{end}) overlap the test shapes \
+             (seeds {}..{})",
+            test_seeds.start, test_seeds.end
+        ));
+    }
+    Ok(())
+}
+
+/// One line on what a method runs: the model and the options that matter for the numbers.
+fn describe(path: &std::path::Path, file: &ModelFile, spec: &ModelMethod) -> String {
+    let header = file.header();
+    let options = spec.effective_options();
+    format!(
+        "{} ({} parameters, {}, trained {} epochs on {} shapes); fit {} iterations, \
+         test-time training {} steps, {} points per step, {} samples of F, grid {}, seed {}",
+        path.display(),
+        header.parameter_count,
+        if header.architecture.break_.is_some() {
+            "with break network"
+        } else {
+            "no break network"
+        },
+        header.training.epochs,
+        header.training.shapes,
+        options.infer_iterations,
+        options.ttt_iterations,
+        options.points_per_iteration,
+        options.sample_count,
+        options.grid_resolution,
+        options.seed,
+    )
+}
+
+impl PreparedMethods {
+    /// The description of every method, in method order.
+    pub(super) fn descriptions(&self) -> &[String] {
+        &self.descriptions
+    }
+
+    /// Puts method `index` into a job with other methods it can share a latent fit with, or a
+    /// new one; returns the group.
+    fn join_group(&mut self, index: usize, label: &str, model: usize, spec: &ModelMethod) -> usize {
+        let options = spec.effective_options();
+        let trains = options.ttt_iterations > 0;
+        let shareable = |group: &Group| {
+            group.kind == ModelKind::Networks
+                && spec.kind == ModelKind::Networks
+                && group.model == model
+                && without_ttt(&group.options) == without_ttt(&options)
+                && !(trains && group.with_ttt.is_some())
+        };
+        let found = self.groups.iter().position(shareable);
+        let group = match found {
+            Some(group) => group,
+            None => {
+                self.groups.push(Group {
+                    model,
+                    kind: spec.kind,
+                    options: without_ttt(&options),
+                    without_ttt: Vec::new(),
+                    with_ttt: None,
+                    label: String::new(),
+                });
+                self.groups.len() - 1
+            }
+        };
+        let entry = &mut self.groups[group];
+        if trains {
+            entry.with_ttt = Some(index);
+            entry.options = options;
+        } else {
+            entry.without_ttt.push(index);
+        }
+        if !entry.label.is_empty() {
+            entry.label.push_str(" + ");
+        }
+        entry.label.push_str(label);
+        group
+    }
+
+    /// Runs every method on `fractured`; one outcome per method, in method order. Fails only
+    /// when `report` asks to stop.
+    pub(super) fn run(
+        &mut self,
+        methods: &mut [EvalMethod],
+        fractured: &Mesh,
+        report: &mut dyn FnMut(super::EvalStage<'_>) -> bool,
+    ) -> Result<Vec<Outcome>, EvalError> {
+        let mut outcomes: Vec<Option<Outcome>> = (0..methods.len()).map(|_| None).collect();
+        let mut cancelled = false;
+        for index in 0..methods.len() {
+            if outcomes[index].is_some() {
+                continue;
+            }
+            match &self.entries[index] {
+                Entry::Skipped(reason) => outcomes[index] = Some(Outcome::Skipped(reason.clone())),
+                Entry::Custom => {
+                    let MethodSource::Custom(restorer) = &mut methods[index].source else {
+                        unreachable!("custom entries are made from custom sources");
+                    };
+                    let label = methods[index].label.as_str();
+                    let started = Instant::now();
+                    let result = restorer.restore(fractured, &mut |p: &Progress| {
+                        let go_on = report(super::EvalStage::Restoring {
+                            methods: label,
+                            progress: p,
+                        });
+                        cancelled |= !go_on;
+                        go_on
+                    });
+                    let seconds = started.elapsed().as_secs_f64();
+                    outcomes[index] = Some(match result {
+                        Ok(prediction) => Outcome::Predicted {
+                            prediction,
+                            seconds,
+                        },
+                        Err(error) => Outcome::Failed { error, seconds },
+                    });
+                }
+                &Entry::Model { group } => {
+                    let group = &self.groups[group];
+                    let model = &self.models[group.model];
+                    let results = run_group(group, model, fractured, &mut |p: &Progress| {
+                        let go_on = report(super::EvalStage::Restoring {
+                            methods: &group.label,
+                            progress: p,
+                        });
+                        cancelled |= !go_on;
+                        go_on
+                    });
+                    for (member, outcome) in results {
+                        outcomes[member] = Some(outcome);
+                    }
+                }
+            }
+            if cancelled {
+                return Err(EvalError::Cancelled);
+            }
+        }
+        Ok(outcomes
+            .into_iter()
+            .map(|o| o.unwrap_or_else(|| Outcome::Skipped("not run".into())))
+            .collect())
+    }
+}
+
+/// One restore job serving every member of `group`: the latent fit once, the untrained
+/// members' meshes, then test-time training and the trained member's meshes.
+fn run_group(
+    group: &Group,
+    model: &ModelFile,
+    fractured: &Mesh,
+    progress: &mut dyn FnMut(&Progress) -> bool,
+) -> Vec<(usize, Outcome)> {
+    let members: Vec<usize> = group
+        .without_ttt
+        .iter()
+        .copied()
+        .chain(group.with_ttt)
+        .collect();
+    let started = Instant::now();
+    let mut job = RestoreJob::new(model.decoder(), group.options.clone());
+    let fitted = job
+        .set_fractured_mesh(fractured)
+        .and_then(|()| job.infer(progress));
+    if let Err(error) = fitted {
+        let seconds = started.elapsed().as_secs_f64();
+        return members
+            .into_iter()
+            .map(|m| {
+                let error = error.clone();
+                (m, Outcome::Failed { error, seconds })
+            })
+            .collect();
+    }
+    let fit_time = started.elapsed();
+    let mut outcomes = Vec::with_capacity(members.len());
+    if group.kind == ModelKind::Baseline {
+        let complete = job.extract(Part::Complete, progress);
+        let restoration = match &complete {
+            Ok(complete) => {
+                baseline_restoration(complete, fractured, group.options.grid_resolution)
+            }
+            Err(error) => Err(error.clone()),
+        };
+        let prediction = Prediction {
+            complete,
+            restoration,
+        };
+        let seconds = started.elapsed().as_secs_f64();
+        return members
+            .into_iter()
+            .map(|m| {
+                let prediction = prediction.clone();
+                (
+                    m,
+                    Outcome::Predicted {
+                        prediction,
+                        seconds,
+                    },
+                )
+            })
+            .collect();
+    }
+    if !group.without_ttt.is_empty() {
+        let extracted = Instant::now();
+        let prediction = extract_both(&mut job, progress);
+        let seconds = (fit_time + extracted.elapsed()).as_secs_f64();
+        for &member in &group.without_ttt {
+            let prediction = prediction.clone();
+            outcomes.push((
+                member,
+                Outcome::Predicted {
+                    prediction,
+                    seconds,
+                },
+            ));
+        }
+    }
+    if let Some(member) = group.with_ttt {
+        let tuned = Instant::now();
+        let elapsed = |since: Instant| -> f64 { (fit_time + since.elapsed()).as_secs_f64() };
+        let outcome = match job.ttt(progress) {
+            Ok(()) => {
+                let prediction = extract_both(&mut job, progress);
+                Outcome::Predicted {
+                    prediction,
+                    seconds: elapsed(tuned),
+                }
+            }
+            Err(error) => Outcome::Failed {
+                error,
+                seconds: elapsed(tuned),
+            },
+        };
+        outcomes.push((member, outcome));
+    }
+    outcomes
+}
+
+/// C and R of the job's current state.
+fn extract_both(
+    job: &mut RestoreJob<'_>,
+    progress: &mut dyn FnMut(&Progress) -> bool,
+) -> Prediction {
+    let complete = job.extract(Part::Complete, progress);
+    let restoration = job.extract(Part::Restoration, progress);
+    Prediction {
+        complete,
+        restoration,
+    }
+}

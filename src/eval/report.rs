@@ -1,0 +1,468 @@
+//! Aggregates of an evaluation and its files: Markdown tables, CSV rows, error curves.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use super::{EvalDataset, EvalError, EvalReport, ObjectRow, PartScore, RowStatus};
+use crate::data::shapes::ShapeClass;
+
+/// Name of the Markdown tables in an output directory.
+pub const MARKDOWN_FILE: &str = "eval.md";
+
+/// Name of the per-object CSV in an output directory.
+pub const CSV_FILE: &str = "eval.csv";
+
+/// Name of the cumulative error curves in an output directory.
+pub const CURVES_FILE: &str = "eval-curves.png";
+
+/// Tables print Chamfer distances in units of 1e-4, as the paper does.
+pub(super) const CD_SCALE: f64 = 1e4;
+
+/// Mean and median of some values (NaN for none).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stats {
+    /// How many values.
+    pub count: usize,
+    /// Their mean.
+    pub mean: f64,
+    /// Their median (the mean of the middle two for an even count).
+    pub median: f64,
+}
+
+impl Stats {
+    /// Mean and median of `values`, NaN ones ignored.
+    pub fn of(values: impl IntoIterator<Item = f64>) -> Self {
+        let mut values: Vec<f64> = values.into_iter().filter(|v| !v.is_nan()).collect();
+        if values.is_empty() {
+            return Self {
+                count: 0,
+                mean: f64::NAN,
+                median: f64::NAN,
+            };
+        }
+        values.sort_by(f64::total_cmp);
+        let n = values.len();
+        let median = if n % 2 == 1 {
+            values[n / 2]
+        } else {
+            0.5 * (values[n / 2 - 1] + values[n / 2])
+        };
+        Self {
+            count: n,
+            mean: values.iter().sum::<f64>() / n as f64,
+            median,
+        }
+    }
+}
+
+/// One method's results over a set of objects (one class or all, one data set).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aggregate {
+    /// Rows of the method that ran (not skipped).
+    pub ran: usize,
+    /// Rows with a failed part or restore.
+    pub failed: usize,
+    /// Rows skipped.
+    pub skipped: usize,
+    /// Chamfer distance of C at the table's sample count.
+    pub complete: Stats,
+    /// Chamfer distance of R at the table's sample count.
+    pub restoration: Stats,
+    /// Chamfer distance of C at the dense sample count.
+    pub complete_dense: Stats,
+    /// Chamfer distance of R at the dense sample count.
+    pub restoration_dense: Stats,
+    /// Normal consistency of C (dense).
+    pub complete_normals: Stats,
+    /// Normal consistency of R (dense).
+    pub restoration_normals: Stats,
+}
+
+/// The sampling floors over a set of objects.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FloorAggregate {
+    /// C at the table's sample count.
+    pub complete: Stats,
+    /// R at the table's sample count.
+    pub restoration: Stats,
+    /// C at the dense sample count.
+    pub complete_dense: Stats,
+    /// R at the dense sample count.
+    pub restoration_dense: Stats,
+    /// C's normal consistency against its resampling (dense).
+    pub complete_normals: Stats,
+    /// R's normal consistency against its resampling (dense).
+    pub restoration_normals: Stats,
+}
+
+/// The paths [`write_report`] wrote.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ReportFiles {
+    /// The Markdown tables.
+    pub markdown: PathBuf,
+    /// The CSV, one row per object and method.
+    pub csv: PathBuf,
+    /// The cumulative error curves.
+    pub curves: PathBuf,
+}
+
+impl EvalReport {
+    /// Method labels in evaluation order.
+    pub fn method_labels(&self) -> Vec<&str> {
+        self.methods
+            .iter()
+            .map(|(label, _)| label.as_str())
+            .collect()
+    }
+
+    /// Rows of `dataset`, of `class` (all classes for `None`), of `method` (all for `None`).
+    pub fn rows_of<'a>(
+        &'a self,
+        dataset: EvalDataset,
+        class: Option<ShapeClass>,
+        method: Option<&'a str>,
+    ) -> impl Iterator<Item = &'a ObjectRow> + 'a {
+        self.rows.iter().filter(move |r| {
+            r.dataset == dataset
+                && class.is_none_or(|c| r.class == c)
+                && method.is_none_or(|m| r.method == m)
+        })
+    }
+
+    /// `method`'s results on `dataset`, for one class or (`None`) all.
+    pub fn aggregate(
+        &self,
+        dataset: EvalDataset,
+        class: Option<ShapeClass>,
+        method: &str,
+    ) -> Aggregate {
+        let rows: Vec<&ObjectRow> = self.rows_of(dataset, class, Some(method)).collect();
+        let part = |pick: fn(&ObjectRow) -> Option<PartScore>, value: fn(&PartScore) -> f64| {
+            Stats::of(rows.iter().filter_map(|r| pick(r)).map(|s| value(&s)))
+        };
+        let complete = |r: &ObjectRow| r.complete;
+        let restoration = |r: &ObjectRow| r.restoration;
+        Aggregate {
+            ran: rows
+                .iter()
+                .filter(|r| !matches!(r.status, RowStatus::Skipped(_)))
+                .count(),
+            failed: rows
+                .iter()
+                .filter(|r| matches!(r.status, RowStatus::Failed(_)))
+                .count(),
+            skipped: rows
+                .iter()
+                .filter(|r| matches!(r.status, RowStatus::Skipped(_)))
+                .count(),
+            complete: part(complete, |s| s.chamfer),
+            restoration: part(restoration, |s| s.chamfer),
+            complete_dense: part(complete, |s| s.chamfer_dense),
+            restoration_dense: part(restoration, |s| s.chamfer_dense),
+            complete_normals: part(complete, |s| s.normal_consistency),
+            restoration_normals: part(restoration, |s| s.normal_consistency),
+        }
+    }
+
+    /// The floors of `dataset`'s objects, for one class or (`None`) all; each object counted
+    /// once.
+    pub fn floors(&self, dataset: EvalDataset, class: Option<ShapeClass>) -> FloorAggregate {
+        let first_method = self.methods.first().map(|(label, _)| label.as_str());
+        let floors: Vec<_> = self
+            .rows_of(dataset, class, first_method)
+            .filter_map(|r| r.floors)
+            .collect();
+        FloorAggregate {
+            complete: Stats::of(floors.iter().map(|f| f.complete)),
+            restoration: Stats::of(floors.iter().map(|f| f.restoration)),
+            complete_dense: Stats::of(floors.iter().map(|f| f.complete_dense)),
+            restoration_dense: Stats::of(floors.iter().map(|f| f.restoration_dense)),
+            complete_normals: Stats::of(floors.iter().map(|f| f.complete_normals)),
+            restoration_normals: Stats::of(floors.iter().map(|f| f.restoration_normals)),
+        }
+    }
+
+    /// Restoration (or, with `complete`, complete-shape) Chamfer distances at the table's sample
+    /// count of `method` on `dataset`, one per object that ran; a failed part is `None`.
+    pub fn errors(&self, dataset: EvalDataset, method: &str, complete: bool) -> Vec<Option<f64>> {
+        self.rows_of(dataset, None, Some(method))
+            .filter(|r| !matches!(r.status, RowStatus::Skipped(_)))
+            .map(|r| if complete { r.complete } else { r.restoration }.map(|s| s.chamfer))
+            .collect()
+    }
+
+    /// The tables as Markdown: per data set, the table's sample count (mean / median ×1e-4 of C
+    /// and R per class and method, then all classes) and the dense sample count with normal
+    /// consistency, each with the sampling floor beside it; then the methods and the failures.
+    pub fn markdown(&self) -> String {
+        let config = &self.config;
+        let mut out = String::new();
+        let _ = writeln!(out, "# Restoration evaluation\n");
+        let _ = writeln!(
+            out,
+            "Chamfer distance (CD) ×1e-4: squared nearest-neighbour distances between surface \
+             samples, the mean in each direction, both directions summed (METHOD.md §7), in the \
+             shape's frame (complete shape's longest side 1). {} test objects per class and data \
+             set (shape seeds {}..{}). A failed restore or part counts in \"failed\" and is left \
+             out of the means and medians of that part; the curves count it as never below any \
+             error. The sampling floor is the ground truth against an independent resampling of \
+             itself with the same seeds: no method can score below it.\n",
+            config.objects_per_class,
+            config.test_seeds().start,
+            config.test_seeds().end,
+        );
+        for &dataset in &config.datasets {
+            self.markdown_table(&mut out, dataset, false);
+            self.markdown_table(&mut out, dataset, true);
+        }
+        let _ = writeln!(out, "## Methods\n");
+        for (label, lines) in &self.methods {
+            let _ = writeln!(out, "- **{label}**");
+            for line in lines.split('\n') {
+                let _ = writeln!(out, "  - {line}");
+            }
+        }
+        let problems: Vec<&ObjectRow> = self
+            .rows
+            .iter()
+            .filter(|r| matches!(r.status, RowStatus::Failed(_)))
+            .collect();
+        if !problems.is_empty() {
+            let _ = writeln!(out, "\n## Failures\n");
+            for r in problems {
+                let _ = writeln!(
+                    out,
+                    "- {}, {} #{} (shape seed {}), {}: {}",
+                    r.dataset.name(),
+                    r.class,
+                    r.index,
+                    r.shape_seed,
+                    r.method,
+                    r.status.reason()
+                );
+            }
+        }
+        out
+    }
+
+    fn markdown_table(&self, out: &mut String, dataset: EvalDataset, dense: bool) {
+        let config = &self.config;
+        let samples = if dense {
+            config.dense_samples
+        } else {
+            config.table_samples
+        };
+        let all = self.floors(dataset, None);
+        let (floor_c, floor_r) = if dense {
+            (all.complete_dense, all.restoration_dense)
+        } else {
+            (all.complete, all.restoration)
+        };
+        let _ = writeln!(
+            out,
+            "## {dataset}: CD ×1e-4 at {samples} points{}\n",
+            if dense { ", normal consistency" } else { "" }
+        );
+        let _ = writeln!(
+            out,
+            "Sampling floor at {samples} points (mean / median over objects): complete {} / {}, \
+             restoration {} / {}.\n",
+            scaled(floor_c.mean),
+            scaled(floor_c.median),
+            scaled(floor_r.mean),
+            scaled(floor_r.median),
+        );
+        let mut header =
+            "| class | method | objects | C mean | C median | R mean | R median |".to_string();
+        let mut rule = "|---|---|---|---:|---:|---:|---:|".to_string();
+        if dense {
+            header.push_str(" NC C | NC R |");
+            rule.push_str("---:|---:|");
+        }
+        let _ = writeln!(out, "{header}\n{rule}");
+        let classes: Vec<Option<ShapeClass>> = config
+            .classes
+            .iter()
+            .map(|&c| Some(c))
+            .chain(std::iter::once(None))
+            .collect();
+        for class in classes {
+            let class_name = class.map_or("all".to_string(), |c| c.to_string());
+            for (label, _) in &self.methods {
+                let a = self.aggregate(dataset, class, label);
+                let objects = if a.ran == 0 {
+                    let reason = self
+                        .rows_of(dataset, class, Some(label))
+                        .find_map(|r| match &r.status {
+                            RowStatus::Skipped(reason) => Some(reason.as_str()),
+                            _ => None,
+                        })
+                        .unwrap_or("no objects");
+                    format!("skipped: {}", reason.replace('|', "/"))
+                } else if a.failed > 0 {
+                    format!("{} ({} failed)", a.ran, a.failed)
+                } else {
+                    a.ran.to_string()
+                };
+                let (c, r) = if dense {
+                    (a.complete_dense, a.restoration_dense)
+                } else {
+                    (a.complete, a.restoration)
+                };
+                let _ = write!(
+                    out,
+                    "| {class_name} | {label} | {objects} | {} | {} | {} | {} |",
+                    scaled(c.mean),
+                    scaled(c.median),
+                    scaled(r.mean),
+                    scaled(r.median)
+                );
+                if dense {
+                    let _ = write!(
+                        out,
+                        " {} | {} |",
+                        plain(a.complete_normals.mean),
+                        plain(a.restoration_normals.mean)
+                    );
+                }
+                out.push('\n');
+            }
+            let floors = self.floors(dataset, class);
+            let (c, r) = if dense {
+                (floors.complete_dense, floors.restoration_dense)
+            } else {
+                (floors.complete, floors.restoration)
+            };
+            let _ = write!(
+                out,
+                "| {class_name} | *sampling floor* | {} | {} | {} | {} | {} |",
+                c.count,
+                scaled(c.mean),
+                scaled(c.median),
+                scaled(r.mean),
+                scaled(r.median)
+            );
+            if dense {
+                let _ = write!(
+                    out,
+                    " {} | {} |",
+                    plain(floors.complete_normals.mean),
+                    plain(floors.restoration_normals.mean)
+                );
+            }
+            out.push('\n');
+        }
+        out.push('\n');
+    }
+
+    /// One CSV row per object and method, Chamfer distances ×1e-4, with a header line.
+    pub fn csv(&self) -> String {
+        let mut out = String::from(
+            "dataset,class,object,shape_seed,fracture_seed,removed_fraction,method,status,reason,\
+             table_samples,dense_samples,cd_complete_e4,cd_restoration_e4,cd_complete_dense_e4,\
+             cd_restoration_dense_e4,nc_complete,nc_restoration,floor_complete_e4,\
+             floor_restoration_e4,floor_complete_dense_e4,floor_restoration_dense_e4,floor_nc_complete,\
+             floor_nc_restoration,seconds\n",
+        );
+        for r in &self.rows {
+            let score = |s: Option<PartScore>, pick: fn(&PartScore) -> f64, scale: f64| {
+                s.map_or(String::new(), |s| number(pick(&s) * scale))
+            };
+            let floor = |pick: fn(&super::Floors) -> f64| {
+                r.floors
+                    .map_or(String::new(), |f| number(pick(&f) * CD_SCALE))
+            };
+            let fields = [
+                r.dataset.key().to_string(),
+                r.class.to_string(),
+                r.index.to_string(),
+                r.shape_seed.to_string(),
+                r.fracture_seed.to_string(),
+                number(r.removed_fraction),
+                r.method.clone(),
+                r.status.name().to_string(),
+                r.status.reason().to_string(),
+                self.config.table_samples.to_string(),
+                self.config.dense_samples.to_string(),
+                score(r.complete, |s| s.chamfer, CD_SCALE),
+                score(r.restoration, |s| s.chamfer, CD_SCALE),
+                score(r.complete, |s| s.chamfer_dense, CD_SCALE),
+                score(r.restoration, |s| s.chamfer_dense, CD_SCALE),
+                score(r.complete, |s| s.normal_consistency, 1.0),
+                score(r.restoration, |s| s.normal_consistency, 1.0),
+                floor(|f| f.complete),
+                floor(|f| f.restoration),
+                floor(|f| f.complete_dense),
+                floor(|f| f.restoration_dense),
+                r.floors
+                    .map_or(String::new(), |f| number(f.complete_normals)),
+                r.floors
+                    .map_or(String::new(), |f| number(f.restoration_normals)),
+                format!("{:.3}", r.seconds),
+            ];
+            let line: Vec<String> = fields.iter().map(|f| csv_field(f)).collect();
+            out.push_str(&line.join(","));
+            out.push('\n');
+        }
+        out
+    }
+}
+
+/// Writes [`MARKDOWN_FILE`], [`CSV_FILE`] and [`CURVES_FILE`] into `dir` (created if needed).
+pub fn write_report(report: &EvalReport, dir: &Path) -> Result<ReportFiles, EvalError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| EvalError::Io { path, source }
+    };
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let files = ReportFiles {
+        markdown: dir.join(MARKDOWN_FILE),
+        csv: dir.join(CSV_FILE),
+        curves: dir.join(CURVES_FILE),
+    };
+    std::fs::write(&files.markdown, report.markdown()).map_err(io(&files.markdown))?;
+    std::fs::write(&files.csv, report.csv()).map_err(io(&files.csv))?;
+    super::write_curves_png(
+        report,
+        &files.curves,
+        super::CURVES_WIDTH,
+        super::CURVES_HEIGHT,
+    )?;
+    Ok(files)
+}
+
+/// A Chamfer distance ×1e-4 for a table cell ("–" for none).
+fn scaled(value: f64) -> String {
+    if value.is_nan() {
+        "–".into()
+    } else {
+        format!("{:.2}", value * CD_SCALE)
+    }
+}
+
+/// A unitless table value ("–" for none).
+fn plain(value: f64) -> String {
+    if value.is_nan() {
+        "–".into()
+    } else {
+        format!("{value:.3}")
+    }
+}
+
+/// A CSV number: empty for NaN, otherwise enough digits to reproduce the tables.
+fn number(value: f64) -> String {
+    if value.is_nan() {
+        String::new()
+    } else {
+        format!("{value:.6}")
+    }
+}
+
+/// Quotes a CSV field when it holds a comma, a quote or a line break.
+fn csv_field(field: &str) -> String {
+    if field.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", field.replace('"', "\"\""))
+    } else {
+        field.to_string()
+    }
+}

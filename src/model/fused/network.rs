@@ -1,0 +1,668 @@
+//! Forward and backward of one decoder network (f or g) on host buffers.
+//!
+//! Per hidden layer the forward pass is one GEMM over the carried activation and one fused pass
+//! that adds the bias (or, for a layer that reads the input, the per-shape latent term and the
+//! three xyz columns), applies the LeakyReLU and the dropout mask. The backward pass mirrors it:
+//! one fused pass turns the gradient of a layer's output into the gradient of its
+//! pre-activation while it sums the rows (bias and latent gradients), then GEMMs give the weight
+//! gradient and the gradient of the carried activation.
+//!
+//! Row work is split into [`RowChunk`]s of at most [`ROW_CHUNK`] rows that never cross a shape;
+//! every sum over rows adds per-chunk partial sums in chunk order, so results do not depend on
+//! how rayon schedules the chunks or on the number of threads.
+
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use super::matmul::{MatMut, MatRef, matmul};
+use crate::model::decoder::LEAKY_SLOPE;
+
+/// Rows per chunk of the fused elementwise passes: small enough to give two threads many chunks
+/// at a few thousand points, large enough that the per-chunk partial sums stay small.
+pub(super) const ROW_CHUNK: usize = 128;
+
+/// Dropout masks are drawn in chunks of this many values, each from its own ChaCha stream: the
+/// same scheme and size as the burn path (`model::decoder`), so both draw identical masks from
+/// the same generator state.
+pub(super) const DROPOUT_CHUNK: usize = 16_384;
+
+const SLOPE: f32 = LEAKY_SLOPE as f32;
+
+/// A run of consecutive rows of one shape.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct RowChunk {
+    pub start: usize,
+    pub len: usize,
+    pub shape: usize,
+}
+
+/// The chunks of `shapes × points` rows (shape-major).
+pub(super) fn row_chunks(shapes: usize, points: usize) -> Vec<RowChunk> {
+    let mut chunks = Vec::with_capacity(shapes * points.div_ceil(ROW_CHUNK));
+    for shape in 0..shapes {
+        let mut start = 0;
+        while start < points {
+            let len = ROW_CHUNK.min(points - start);
+            chunks.push(RowChunk {
+                start: shape * points + start,
+                len,
+                shape,
+            });
+            start += len;
+        }
+    }
+    chunks
+}
+
+/// Where a layer's tensors are in the flat parameter vector.
+#[derive(Debug, Clone)]
+pub(super) struct LayerPlan {
+    pub inputs: usize,
+    pub outputs: usize,
+    /// Width of the previous activation within the input: all inputs for a plain layer, the
+    /// inputs before `[z, xyz]` for the skip layer, 0 for layer 0.
+    pub carried: usize,
+    /// The layer also reads `[z, xyz]` (layer 0 and the skip layer).
+    pub receives_input: bool,
+    /// Offset of the weight (direction v when weight-normalised), `[inputs, outputs]`.
+    pub weight: usize,
+    /// Offset of the weight-norm gain, `[outputs]`.
+    pub gain: Option<usize>,
+    /// Offset of the bias, `[outputs]`.
+    pub bias: usize,
+}
+
+/// The layout of one network.
+#[derive(Debug, Clone)]
+pub(super) struct NetworkPlan {
+    pub latent_dim: usize,
+    pub hidden: Vec<LayerPlan>,
+    pub output: LayerPlan,
+    pub dropout: f32,
+    pub leaky_output: bool,
+    /// The output LeakyReLU acts on the negated logit (g, whose reference sign is t = −b).
+    pub negated_output: bool,
+}
+
+impl NetworkPlan {
+    /// The widest hidden layer output.
+    pub fn max_width(&self) -> usize {
+        self.hidden.iter().map(|l| l.outputs).max().unwrap_or(0)
+    }
+}
+
+/// The weight a layer applies and, when weight-normalised, the per-column norms of v.
+#[derive(Debug, Clone, Default)]
+pub(super) struct EffectiveLayer {
+    pub weight: Vec<f32>,
+    /// `max(‖v_col‖, 1e-12)` and whether the clamp acted, per output unit.
+    pub norms: Option<Vec<(f32, bool)>>,
+}
+
+/// Smallest column norm used in weight normalisation (the burn path clamps the same way).
+const NORM_FLOOR: f32 = 1e-12;
+
+/// Sets `effective` to `W = gain · v / ‖v‖` (per column) or to the stored weight, reusing its
+/// buffers.
+pub(super) fn refresh_effective_layer(
+    layer: &LayerPlan,
+    params: &[f32],
+    effective: &mut EffectiveLayer,
+) {
+    let (rows, cols) = (layer.inputs, layer.outputs);
+    let v = &params[layer.weight..layer.weight + rows * cols];
+    effective.weight.clear();
+    let Some(gain_at) = layer.gain else {
+        effective.weight.extend_from_slice(v);
+        effective.norms = None;
+        return;
+    };
+    let gain = &params[gain_at..gain_at + cols];
+    let mut sums = vec![0.0f64; cols];
+    for row in v.chunks_exact(cols) {
+        for (sum, x) in sums.iter_mut().zip(row) {
+            *sum += f64::from(*x) * f64::from(*x);
+        }
+    }
+    let norms = effective.norms.get_or_insert_with(Vec::new);
+    norms.clear();
+    norms.extend(sums.iter().map(|s| {
+        let norm = s.sqrt() as f32;
+        if norm < NORM_FLOOR {
+            (NORM_FLOOR, true)
+        } else {
+            (norm, false)
+        }
+    }));
+    let scale: Vec<f32> = gain
+        .iter()
+        .zip(norms.iter())
+        .map(|(g, (n, _))| g / n)
+        .collect();
+    for row in v.chunks_exact(cols) {
+        effective
+            .weight
+            .extend(row.iter().zip(&scale).map(|(x, s)| x * s));
+    }
+}
+
+/// What a forward pass keeps for the backward pass.
+#[derive(Debug, Default)]
+pub(super) struct NetworkBuffers {
+    /// Output of every hidden layer after activation and dropout, `[rows, outputs]`.
+    pub activations: Vec<Vec<f32>>,
+    /// Dropout keep flags per hidden layer (empty when dropout was off).
+    pub masks: Vec<Vec<u8>>,
+    /// Per-shape `z·W_z + bias` of the layers that read the input, `[shapes, outputs]`.
+    pub shape_terms: Vec<Vec<f32>>,
+    /// The output layer's result before the optional output LeakyReLU.
+    pub raw: Vec<f32>,
+    /// The logit.
+    pub logits: Vec<f32>,
+    /// Whether `masks` hold the masks of the last forward pass.
+    pub dropout_active: bool,
+}
+
+/// The inputs of a forward pass shared by both networks.
+pub(super) struct Rows<'a> {
+    pub shapes: usize,
+    pub rows: usize,
+    pub xyz: &'a [f32],
+    pub chunks: &'a [RowChunk],
+    pub threads: usize,
+}
+
+/// Splits a row-major `[rows, cols]` buffer into the mutable row ranges of `chunks`.
+fn split_chunks<'a, T>(data: &'a mut [T], chunks: &[RowChunk], cols: usize) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(chunks.len());
+    let mut rest = data;
+    let mut at = 0;
+    for chunk in chunks {
+        debug_assert_eq!(chunk.start, at);
+        let (head, tail) = rest.split_at_mut(chunk.len * cols);
+        out.push(head);
+        rest = tail;
+        at += chunk.len;
+    }
+    out
+}
+
+/// Draws an inverted-dropout keep mask exactly as the burn path does: one seed from `rng`, then
+/// chunks of [`DROPOUT_CHUNK`] values, chunk `i` from stream `i` of that seed.
+fn draw_mask(mask: &mut [u8], probability: f32, rng: &mut ChaCha8Rng) {
+    let seed = rng.next_u64();
+    let threshold = (f64::from(probability) * 4_294_967_296.0) as u64;
+    mask.par_chunks_mut(DROPOUT_CHUNK)
+        .enumerate()
+        .for_each(|(chunk_index, chunk)| {
+            let mut chunk_rng = ChaCha8Rng::seed_from_u64(seed);
+            chunk_rng.set_stream(chunk_index as u64);
+            for keep in chunk {
+                *keep = u8::from(u64::from(chunk_rng.next_u32()) >= threshold);
+            }
+        });
+}
+
+/// Runs one network forward; `dropout` draws masks when given and the network has dropout.
+pub(super) fn forward(
+    plan: &NetworkPlan,
+    params: &[f32],
+    effective: &[EffectiveLayer],
+    latents: &[f32],
+    input: &Rows<'_>,
+    buffers: &mut NetworkBuffers,
+    mut dropout: Option<&mut ChaCha8Rng>,
+) {
+    let rows = input.rows;
+    let layers = plan.hidden.len();
+    buffers.activations.resize_with(layers, Vec::new);
+    buffers.masks.resize_with(layers, Vec::new);
+    buffers.shape_terms.resize_with(layers, Vec::new);
+    let dropout_on = plan.dropout > 0.0 && dropout.is_some();
+    buffers.dropout_active = dropout_on;
+    let keep_scale = 1.0 / (1.0 - plan.dropout);
+    let ld = plan.latent_dim;
+
+    for (index, layer) in plan.hidden.iter().enumerate() {
+        let out = layer.outputs;
+        let weight = &effective[index].weight;
+        let weights = MatRef::row_major(weight, layer.inputs, out);
+        let (done, rest) = buffers.activations.split_at_mut(index);
+        let h = &mut rest[0];
+        h.resize(rows * out, 0.0);
+        if layer.carried > 0 {
+            let previous = &done[index - 1];
+            matmul(
+                MatMut::row_major(h, rows, out),
+                MatRef::row_major(previous, rows, layer.carried),
+                weights.rows(0, layer.carried),
+                false,
+                input.threads,
+            );
+        }
+        let bias = &params[layer.bias..layer.bias + out];
+        if layer.receives_input {
+            let term = &mut buffers.shape_terms[index];
+            term.resize(input.shapes * out, 0.0);
+            matmul(
+                MatMut::row_major(term, input.shapes, out),
+                MatRef::row_major(latents, input.shapes, ld),
+                weights.rows(layer.carried, ld),
+                false,
+                input.threads,
+            );
+            for row in term.chunks_exact_mut(out) {
+                for (t, b) in row.iter_mut().zip(bias) {
+                    *t += b;
+                }
+            }
+        }
+        let mask = &mut buffers.masks[index];
+        if dropout_on {
+            mask.resize(rows * out, 0);
+            if let Some(rng) = dropout.as_deref_mut() {
+                draw_mask(mask, plan.dropout, rng);
+            }
+        }
+        let xyz_rows = layer.receives_input.then(|| {
+            let at = (layer.carried + ld) * out;
+            &weight[at..at + 3 * out]
+        });
+        let term = &buffers.shape_terms[index];
+        let h_chunks = split_chunks(h, input.chunks, out);
+        let mask_chunks: Vec<Option<&mut [u8]>> = if dropout_on {
+            split_chunks(mask, input.chunks, out)
+                .into_iter()
+                .map(Some)
+                .collect()
+        } else {
+            input.chunks.iter().map(|_| None).collect()
+        };
+        let has_product = layer.carried > 0;
+        h_chunks
+            .into_par_iter()
+            .zip(mask_chunks)
+            .zip(input.chunks.par_iter())
+            .for_each(|((h_rows, mask_rows), chunk)| {
+                for local in 0..chunk.len {
+                    let row = &mut h_rows[local * out..(local + 1) * out];
+                    match xyz_rows {
+                        Some(wx) => {
+                            let r = chunk.start + local;
+                            let [x, y, z] =
+                                [input.xyz[3 * r], input.xyz[3 * r + 1], input.xyz[3 * r + 2]];
+                            let base = &term[chunk.shape * out..(chunk.shape + 1) * out];
+                            let (w0, rest) = wx.split_at(out);
+                            let (w1, w2) = rest.split_at(out);
+                            for o in 0..out {
+                                let carried = if has_product { row[o] } else { 0.0 };
+                                row[o] = carried + base[o] + x * w0[o] + y * w1[o] + z * w2[o];
+                            }
+                        }
+                        None => {
+                            for (v, b) in row.iter_mut().zip(bias) {
+                                *v += b;
+                            }
+                        }
+                    }
+                    match &mask_rows {
+                        Some(mask_rows) => {
+                            let keep = &mask_rows[local * out..(local + 1) * out];
+                            for (v, k) in row.iter_mut().zip(keep) {
+                                let a = if *v < 0.0 { *v * SLOPE } else { *v };
+                                *v = if *k != 0 { a * keep_scale } else { 0.0 };
+                            }
+                        }
+                        None => {
+                            for v in row.iter_mut() {
+                                if *v < 0.0 {
+                                    *v *= SLOPE;
+                                }
+                            }
+                        }
+                    }
+                }
+            });
+    }
+
+    let output = &plan.output;
+    let last = &buffers.activations[layers - 1];
+    buffers.raw.resize(rows, 0.0);
+    matmul(
+        MatMut::row_major(&mut buffers.raw, rows, 1),
+        MatRef::row_major(last, rows, output.inputs),
+        MatRef::row_major(&effective[layers].weight, output.inputs, 1),
+        false,
+        input.threads,
+    );
+    let bias = params[output.bias];
+    buffers.logits.resize(rows, 0.0);
+    for (logit, raw) in buffers.logits.iter_mut().zip(buffers.raw.iter_mut()) {
+        *raw += bias;
+        *logit = match (plan.leaky_output, plan.negated_output) {
+            (false, _) => *raw,
+            (true, false) => leaky(*raw),
+            (true, true) => -leaky(-*raw),
+        };
+    }
+}
+
+fn leaky(x: f32) -> f32 {
+    if x < 0.0 { x * SLOPE } else { x }
+}
+
+/// Scratch space of a backward pass, shared by both networks.
+#[derive(Debug, Default)]
+pub(super) struct BackwardScratch {
+    current: Vec<f32>,
+    next: Vec<f32>,
+    partials: Vec<f32>,
+    shape_sums: Vec<f32>,
+    weight_grad: Vec<f32>,
+    raw_grad: Vec<f32>,
+}
+
+/// Which gradients a backward pass produces.
+pub(super) struct GradientTargets<'a> {
+    /// Gradient of every parameter of the network (written at the plan's offsets of the flat
+    /// parameter vector, overwriting); `None` for latents only.
+    pub params: Option<&'a mut [f32]>,
+    /// Gradient of the network's latent rows, `[shapes, latent_dim]` (overwritten).
+    pub latents: &'a mut [f32],
+}
+
+/// `dpre = dh · keep · leaky'(h)` for one chunk, in place, with the chunk's column sums.
+fn activation_backward(
+    grad_rows: &mut [f32],
+    h_rows: &[f32],
+    mask_rows: Option<&[u8]>,
+    keep_scale: f32,
+    cols: usize,
+    partial: &mut [f32],
+) {
+    partial.fill(0.0);
+    for ((g_row, h_row), local) in grad_rows
+        .chunks_exact_mut(cols)
+        .zip(h_rows.chunks_exact(cols))
+        .zip(0..)
+    {
+        match mask_rows {
+            Some(mask) => {
+                let keep = &mask[local * cols..(local + 1) * cols];
+                for (((g, h), k), p) in g_row
+                    .iter_mut()
+                    .zip(h_row)
+                    .zip(keep)
+                    .zip(partial.iter_mut())
+                {
+                    let factor = if *h < 0.0 { SLOPE } else { 1.0 };
+                    *g = if *k != 0 {
+                        *g * keep_scale * factor
+                    } else {
+                        0.0
+                    };
+                    *p += *g;
+                }
+            }
+            None => {
+                for ((g, h), p) in g_row.iter_mut().zip(h_row).zip(partial.iter_mut()) {
+                    if *h < 0.0 {
+                        *g *= SLOPE;
+                    }
+                    *p += *g;
+                }
+            }
+        }
+    }
+}
+
+/// Runs the backward pass of one network from the gradient of its logit, after [`forward`]
+/// filled `buffers` with the same inputs.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn backward(
+    plan: &NetworkPlan,
+    params: &[f32],
+    effective: &[EffectiveLayer],
+    latents: &[f32],
+    input: &Rows<'_>,
+    buffers: &NetworkBuffers,
+    logit_grad: &[f32],
+    targets: GradientTargets<'_>,
+    scratch: &mut BackwardScratch,
+) {
+    let GradientTargets {
+        params: mut param_grads,
+        latents: latent_grads,
+    } = targets;
+    let rows = input.rows;
+    let layers = plan.hidden.len();
+    let ld = plan.latent_dim;
+    let keep_scale = 1.0 / (1.0 - plan.dropout);
+    let chunks = input.chunks;
+    latent_grads.fill(0.0);
+
+    // Through the optional output LeakyReLU.
+    scratch.raw_grad.clear();
+    scratch
+        .raw_grad
+        .extend(logit_grad.iter().zip(&buffers.raw).map(|(g, raw)| {
+            match (plan.leaky_output, plan.negated_output) {
+                (false, _) => *g,
+                (true, false) => *g * if *raw < 0.0 { SLOPE } else { 1.0 },
+                (true, true) => *g * if -*raw < 0.0 { SLOPE } else { 1.0 },
+            }
+        }));
+    let raw_grad = &scratch.raw_grad;
+
+    let output = &plan.output;
+    let last = &buffers.activations[layers - 1];
+    if let Some(grads) = param_grads.as_deref_mut() {
+        let width = output.inputs;
+        matmul(
+            MatMut::row_major(&mut grads[output.weight..output.weight + width], width, 1),
+            MatRef::row_major(last, rows, width).t(),
+            MatRef::row_major(raw_grad, rows, 1),
+            false,
+            input.threads,
+        );
+        grads[output.bias] = raw_grad.iter().map(|g| f64::from(*g)).sum::<f64>() as f32;
+    }
+
+    // The gradient of the last hidden output is the outer product raw_grad ⊗ w_out; it is formed
+    // chunk by chunk together with the activation backward.
+    let max_width = plan.max_width();
+    scratch.current.resize(rows * max_width, 0.0);
+    scratch.next.resize(rows * max_width, 0.0);
+    scratch.partials.resize(chunks.len() * max_width, 0.0);
+    let w_out = &effective[layers].weight;
+    {
+        let cols = output.inputs;
+        let masks = buffers.dropout_active.then_some(&buffers.masks[layers - 1]);
+        let grad_chunks = split_chunks(&mut scratch.current[..rows * cols], chunks, cols);
+        grad_chunks
+            .into_par_iter()
+            .zip(scratch.partials.par_chunks_mut(max_width))
+            .zip(chunks.par_iter())
+            .for_each(|((grad_rows, partial), chunk)| {
+                for (local, g_row) in grad_rows.chunks_exact_mut(cols).enumerate() {
+                    let g = raw_grad[chunk.start + local];
+                    for (v, w) in g_row.iter_mut().zip(w_out) {
+                        *v = g * w;
+                    }
+                }
+                let range = chunk.start * cols..(chunk.start + chunk.len) * cols;
+                activation_backward(
+                    grad_rows,
+                    &last[range.clone()],
+                    masks.map(|m| &m[range]),
+                    keep_scale,
+                    cols,
+                    &mut partial[..cols],
+                );
+            });
+    }
+
+    for index in (0..layers).rev() {
+        let layer = &plan.hidden[index];
+        let out = layer.outputs;
+        let weight = &effective[index].weight;
+        let weights = MatRef::row_major(weight, layer.inputs, out);
+        let dpre = &scratch.current[..rows * out];
+
+        // Row sums of dpre, per shape for a layer that reads the latent, else over all rows.
+        let segments = if layer.receives_input {
+            input.shapes
+        } else {
+            1
+        };
+        scratch.shape_sums.resize(segments * out, 0.0);
+        {
+            let mut sums = vec![0.0f64; segments * out];
+            for (chunk, partial) in chunks.iter().zip(scratch.partials.chunks_exact(max_width)) {
+                let segment = if layer.receives_input { chunk.shape } else { 0 };
+                for (s, p) in sums[segment * out..(segment + 1) * out]
+                    .iter_mut()
+                    .zip(partial)
+                {
+                    *s += f64::from(*p);
+                }
+            }
+            for (d, s) in scratch.shape_sums.iter_mut().zip(&sums) {
+                *d = *s as f32;
+            }
+        }
+        let shape_sums = &scratch.shape_sums;
+
+        if layer.receives_input {
+            matmul(
+                MatMut::row_major(latent_grads, input.shapes, ld),
+                MatRef::row_major(shape_sums, input.shapes, out),
+                weights.rows(layer.carried, ld).t(),
+                true,
+                input.threads,
+            );
+        }
+
+        if let Some(grads) = param_grads.as_deref_mut() {
+            let dw = &mut scratch.weight_grad;
+            dw.resize(layer.inputs * out, 0.0);
+            if layer.carried > 0 {
+                matmul(
+                    MatMut::row_major(&mut dw[..layer.carried * out], layer.carried, out),
+                    MatRef::row_major(&buffers.activations[index - 1], rows, layer.carried).t(),
+                    MatRef::row_major(dpre, rows, out),
+                    false,
+                    input.threads,
+                );
+            }
+            if layer.receives_input {
+                let at = layer.carried * out;
+                matmul(
+                    MatMut::row_major(&mut dw[at..at + ld * out], ld, out),
+                    MatRef::row_major(latents, input.shapes, ld).t(),
+                    MatRef::row_major(shape_sums, input.shapes, out),
+                    false,
+                    input.threads,
+                );
+                let at = (layer.carried + ld) * out;
+                matmul(
+                    MatMut::row_major(&mut dw[at..at + 3 * out], 3, out),
+                    MatRef::row_major(input.xyz, rows, 3).t(),
+                    MatRef::row_major(dpre, rows, out),
+                    false,
+                    input.threads,
+                );
+            }
+            let bias_grad = &mut grads[layer.bias..layer.bias + out];
+            bias_grad.fill(0.0);
+            for row in shape_sums.chunks_exact(out) {
+                for (b, s) in bias_grad.iter_mut().zip(row) {
+                    *b += s;
+                }
+            }
+            weight_norm_backward(layer, params, &effective[index], dw, grads);
+        }
+
+        if index > 0 {
+            let carried = layer.carried;
+            matmul(
+                MatMut::row_major(&mut scratch.next[..rows * carried], rows, carried),
+                MatRef::row_major(dpre, rows, out),
+                weights.rows(0, carried).t(),
+                false,
+                input.threads,
+            );
+            let previous = &buffers.activations[index - 1];
+            let masks = buffers.dropout_active.then_some(&buffers.masks[index - 1]);
+            let grad_chunks = split_chunks(&mut scratch.next[..rows * carried], chunks, carried);
+            grad_chunks
+                .into_par_iter()
+                .zip(scratch.partials.par_chunks_mut(max_width))
+                .zip(chunks.par_iter())
+                .for_each(|((grad_rows, partial), chunk)| {
+                    let range = chunk.start * carried..(chunk.start + chunk.len) * carried;
+                    activation_backward(
+                        grad_rows,
+                        &previous[range.clone()],
+                        masks.map(|m| &m[range]),
+                        keep_scale,
+                        carried,
+                        &mut partial[..carried],
+                    );
+                });
+            std::mem::swap(&mut scratch.current, &mut scratch.next);
+        }
+    }
+}
+
+/// Turns the gradient of the effective weight into gradients of v and the gain (or copies it
+/// for a plain layer).
+fn weight_norm_backward(
+    layer: &LayerPlan,
+    params: &[f32],
+    effective: &EffectiveLayer,
+    weight_grad: &[f32],
+    grads: &mut [f32],
+) {
+    let (rows, cols) = (layer.inputs, layer.outputs);
+    let size = rows * cols;
+    let (Some(gain_at), Some(norms)) = (layer.gain, &effective.norms) else {
+        grads[layer.weight..layer.weight + size].copy_from_slice(&weight_grad[..size]);
+        return;
+    };
+    let v = &params[layer.weight..layer.weight + size];
+    let gain = &params[gain_at..gain_at + cols];
+    let mut dots = vec![0.0f64; cols];
+    for (dw_row, v_row) in weight_grad.chunks_exact(cols).zip(v.chunks_exact(cols)) {
+        for ((d, dw), v) in dots.iter_mut().zip(dw_row).zip(v_row) {
+            *d += f64::from(*dw) * f64::from(*v);
+        }
+    }
+    // dL/dg = Σ dW·v/n; dL/dv = (g/n)·(dW − v·(Σ dW·v)/n²), the second term absent where the
+    // norm was clamped (the clamp's gradient is zero there).
+    let mut scale = Vec::with_capacity(cols);
+    let mut correction = Vec::with_capacity(cols);
+    for o in 0..cols {
+        let (norm, clamped) = norms[o];
+        let n = f64::from(norm);
+        let g = f64::from(gain[o]);
+        grads[gain_at + o] = (dots[o] / n) as f32;
+        scale.push((g / n) as f32);
+        correction.push(if clamped {
+            0.0
+        } else {
+            (g * dots[o] / (n * n * n)) as f32
+        });
+    }
+    let dv = &mut grads[layer.weight..layer.weight + size];
+    for ((dv_row, dw_row), v_row) in dv
+        .chunks_exact_mut(cols)
+        .zip(weight_grad.chunks_exact(cols))
+        .zip(v.chunks_exact(cols))
+    {
+        for o in 0..cols {
+            dv_row[o] = scale[o] * dw_row[o] - correction[o] * v_row[o];
+        }
+    }
+}
