@@ -14,7 +14,8 @@
 //!
 //! Reading checks the magic (else [`ModelFileError::Format`]), then the version (another version
 //! is [`ModelFileError::Incompatible`], whatever follows), then the checksum, then every length
-//! against the bytes that remain before anything is allocated, and finally the tensors' names
+//! against the bytes that remain before anything is allocated, the network sizes against
+//! generous limits before anything is computed from them, and finally the tensors' names
 //! and shapes against the architecture in the header (a mismatch is `Incompatible`). Corrupt,
 //! truncated or inconsistent files are `Format` errors; nothing panics.
 
@@ -46,6 +47,15 @@ const MAX_NAME_BYTES: u16 = 256;
 
 /// Largest accepted tensor rank.
 const MAX_RANK: u8 = 4;
+
+/// Largest accepted latent size, layer width and hidden-layer count of either network: far
+/// above any real model (the largest preset has 256, 512 and 8), and small enough that nothing
+/// computed from them (layer lists, parameter counts, code vectors) overflows or asks for an
+/// absurd allocation before the weights are compared with the file. A header is only a few bytes, so
+/// without these bounds a tiny file could make the loader abort the process.
+const MAX_LATENT_DIM: usize = 1 << 16;
+const MAX_WIDTH: usize = 1 << 16;
+const MAX_HIDDEN_LAYERS: usize = 1 << 10;
 
 /// Why a model file could not be written or read.
 #[derive(Debug, Error)]
@@ -393,6 +403,7 @@ fn parse(bytes: &[u8]) -> Result<(ModelHeader, Vec<NamedTensor>), ModelFileError
             header.format_version
         )));
     }
+    check_architecture_size(&header.architecture)?;
     header
         .architecture
         .validate()
@@ -412,6 +423,29 @@ fn parse(bytes: &[u8]) -> Result<(ModelHeader, Vec<NamedTensor>), ModelFileError
         )));
     }
     Ok((header, tensors))
+}
+
+/// Rejects network sizes no model file can hold, before anything is computed from them.
+fn check_architecture_size(architecture: &ShapeDecoderConfig) -> Result<(), ModelFileError> {
+    let networks = std::iter::once(("complete", &architecture.complete)).chain(
+        architecture
+            .break_
+            .as_ref()
+            .map(|network| ("break", network)),
+    );
+    for (name, network) in networks {
+        if network.latent_dim > MAX_LATENT_DIM
+            || network.width > MAX_WIDTH
+            || network.hidden_layers > MAX_HIDDEN_LAYERS
+        {
+            return Err(ModelFileError::Format(format!(
+                "the {name} network (latent size {}, width {}, {} hidden layers) is implausible: \
+                 the limits are {MAX_LATENT_DIM}, {MAX_WIDTH} and {MAX_HIDDEN_LAYERS}",
+                network.latent_dim, network.width, network.hidden_layers
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// CRC-32 (IEEE 802.3, reflected, as in zip and PNG).

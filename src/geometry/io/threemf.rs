@@ -7,7 +7,9 @@
 //!
 //! Before threemf inflates anything the ZIP directory is checked: the declared sizes of the
 //! model parts are bounded (the zip crate enforces declared sizes while inflating), so a ZIP bomb
-//! is an error, not an out-of-memory abort.
+//! is an error, not an out-of-memory abort. Placements are bounded too (their number, and what
+//! instancing may add to the stored geometry), so components that place each other many times
+//! over are an error, not a hang or an out-of-memory abort.
 
 use std::collections::HashMap;
 use std::io::Cursor;
@@ -23,6 +25,14 @@ const FORMAT: MeshFormat = MeshFormat::ThreeMf;
 const MAX_MODEL_BYTES: u64 = 1 << 31;
 /// Deepest component nesting followed; deeper (or cyclic) references are an error.
 const MAX_COMPONENT_DEPTH: usize = 32;
+/// Most object placements (build items and components, followed recursively) in a package.
+/// The depth limit alone does not bound the work: a chain of objects that each place the
+/// previous one twice asks for 2^32 placements from a few kilobytes.
+const MAX_PLACEMENTS: u64 = 1 << 20;
+/// Most vertices and triangles that placing objects more than once may add beyond those the
+/// package stores. Instancing is the one way a 3MF mesh outgrows its file; this keeps the
+/// memory it can take to a few hundred megabytes.
+const MAX_INSTANCED_ELEMENTS: u64 = 1 << 24;
 
 /// Reads a 3MF package.
 pub(super) fn read(bytes: &[u8]) -> Result<Mesh, IoError> {
@@ -34,6 +44,16 @@ pub(super) fn read(bytes: &[u8]) -> Result<Mesh, IoError> {
             format!("cannot read the package: {}", describe(&e)),
         )
     })?;
+    let stored: u64 = models
+        .iter()
+        .flat_map(|model| &model.resources.object)
+        .filter_map(|object| object.mesh.as_ref())
+        .map(|part| (part.vertices.vertex.len() + part.triangles.triangle.len()) as u64)
+        .sum();
+    let mut budget = Budget {
+        placements: 0,
+        element_limit: stored.saturating_add(MAX_INSTANCED_ELEMENTS),
+    };
     let mut mesh = Mesh::default();
     for model in &models {
         let scale = millimetres_per_unit(&model.unit);
@@ -42,13 +62,20 @@ pub(super) fn read(bytes: &[u8]) -> Result<Mesh, IoError> {
         let to_millimetres = DAffine3::from_scale(DVec3::splat(scale));
         if model.build.item.is_empty() {
             for object in &model.resources.object {
-                add_object_mesh(&mut mesh, object, to_millimetres)?;
+                add_object_mesh(&mut mesh, object, to_millimetres, &budget)?;
             }
             continue;
         }
         for item in &model.build.item {
             let placement = to_millimetres * affine(item.transform.as_ref());
-            add_object(&mut mesh, &objects, item.objectid, placement, 0)?;
+            add_object(
+                &mut mesh,
+                &objects,
+                item.objectid,
+                placement,
+                0,
+                &mut budget,
+            )?;
         }
     }
     Ok(mesh)
@@ -128,6 +155,26 @@ fn affine(transform: Option<&[f64; 12]>) -> DAffine3 {
     }
 }
 
+/// How much of what a package may place has been used.
+struct Budget {
+    /// Objects placed so far.
+    placements: u64,
+    /// The most vertices plus triangles the merged mesh may reach.
+    element_limit: u64,
+}
+
+/// A [`IoError::TooLarge`] for a limit of this module.
+fn too_large(what: &'static str, count: u64, limit: u64) -> IoError {
+    IoError::TooLarge {
+        file: None,
+        format: FORMAT,
+        location: Location::Unspecified,
+        what,
+        count,
+        limit,
+    }
+}
+
 /// Places object `id` through `placement`, following components.
 fn add_object(
     mesh: &mut Mesh,
@@ -135,8 +182,17 @@ fn add_object(
     id: usize,
     placement: DAffine3,
     depth: usize,
+    budget: &mut Budget,
 ) -> Result<(), IoError> {
     let error = |message: String| IoError::parse(FORMAT, Location::Unspecified, message);
+    budget.placements += 1;
+    if budget.placements > MAX_PLACEMENTS {
+        return Err(too_large(
+            "object placements",
+            budget.placements,
+            MAX_PLACEMENTS,
+        ));
+    }
     if depth > MAX_COMPONENT_DEPTH {
         return Err(error(format!(
             "components nest deeper than {MAX_COMPONENT_DEPTH} levels (or refer to themselves), at object {id}"
@@ -147,23 +203,37 @@ fn add_object(
             "a reference to object {id}, which the model does not define"
         ))
     })?;
-    add_object_mesh(mesh, object, placement)?;
+    add_object_mesh(mesh, object, placement, budget)?;
     if let Some(components) = &object.components {
         for component in &components.component {
             let inner = placement * affine(component.transform.as_ref());
-            add_object(mesh, objects, component.objectid, inner, depth + 1)?;
+            add_object(mesh, objects, component.objectid, inner, depth + 1, budget)?;
         }
     }
     Ok(())
 }
 
 /// Appends an object's own mesh (if it has one) through `placement`.
-fn add_object_mesh(mesh: &mut Mesh, object: &Object, placement: DAffine3) -> Result<(), IoError> {
+fn add_object_mesh(
+    mesh: &mut Mesh,
+    object: &Object,
+    placement: DAffine3,
+    budget: &Budget,
+) -> Result<(), IoError> {
     let Some(part) = &object.mesh else {
         return Ok(());
     };
     let offset = mesh.positions.len();
     let vertex_count = part.vertices.vertex.len();
+    let elements =
+        (offset + vertex_count + mesh.triangles.len() + part.triangles.triangle.len()) as u64;
+    if elements > budget.element_limit {
+        return Err(too_large(
+            "placed vertices and triangles",
+            elements,
+            budget.element_limit,
+        ));
+    }
     check_count(
         FORMAT,
         || Location::Unspecified,
