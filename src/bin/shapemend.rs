@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
+use shapemend::bench::{DecoderBenchOptions, bench_decoder};
 use shapemend::data::dataset::{TrainingShape, VALIDATION_SEED_OFFSET, make_training_shape};
 use shapemend::data::fracture::{FractureConfig, fracture_mesh};
 use shapemend::data::shapes::{ProceduralShape, ShapeClass};
@@ -26,6 +27,33 @@ use shapemend::train::{TrainConfig, TrainHooks, TrainProgress};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+}
+
+/// What `shapemend bench` measures.
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Points per second of the decoder pair for train, ttt, infer and forward steps: the fused
+    /// CPU kernel, burn's autodiff path and (when a Python with torch is found) PyTorch, in one run.
+    Decoder {
+        /// Architecture preset.
+        #[arg(long, default_value = "cpu")]
+        preset: String,
+        /// Points per step.
+        #[arg(long, default_value_t = 16_384)]
+        points: usize,
+        /// Timed steps per round.
+        #[arg(long, default_value_t = 5)]
+        steps: usize,
+        /// Rounds (medians are reported).
+        #[arg(long, default_value_t = 3)]
+        rounds: usize,
+        /// Worker threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -251,6 +279,11 @@ enum Command {
         /// Image width and height in pixels.
         #[arg(long, default_value_t = 800)]
         size: u32,
+    },
+    /// Benchmarks (`shapemend bench decoder --preset cpu --json`).
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
     },
     /// Chamfer distance and normal consistency of two meshes, as one JSON object.
     Chamfer {
@@ -509,6 +542,38 @@ fn run(command: Command) -> CliResult {
                 &output,
             )?;
             println!("wrote {}", output.display());
+            Ok(())
+        }
+        Command::Bench {
+            what:
+                BenchCommand::Decoder {
+                    preset,
+                    points,
+                    steps,
+                    rounds,
+                    threads,
+                    json,
+                },
+        } => {
+            let architecture = ShapeDecoderConfig::preset(&preset).ok_or_else(|| {
+                format!(
+                    "unknown preset {preset:?}; presets: {}",
+                    PRESET_NAMES.join(", ")
+                )
+            })?;
+            let options = DecoderBenchOptions {
+                points,
+                steps,
+                rounds,
+                threads,
+                ..DecoderBenchOptions::default()
+            };
+            let bench = bench_decoder(&architecture, &options)?;
+            if json {
+                println!("{}", serde_json::to_string(&bench)?);
+            } else {
+                println!("{}", serde_json::to_string_pretty(&bench)?);
+            }
             Ok(())
         }
         Command::Chamfer {
