@@ -94,6 +94,9 @@ impl Target {
 /// outside it, so every layer runs on ordinary and on large inputs.
 const PROBE_POINTS: [[f32; 3]; 3] = [[0.0, 0.0, 0.0], [0.5, -0.5, 0.5], [3.0, 2.0, -4.0]];
 
+/// One input in this many gets the 3MF round trip in the non-3MF targets.
+const THREEMF_ROUND_TRIP_SHARE: usize = 8;
+
 /// Where 3MF packages keep their model (any name ending in `.model` is read).
 const THREEMF_MODEL_PART: &str = "3D/3dmodel.model";
 
@@ -235,7 +238,7 @@ pub fn mesh_bytes(data: &[u8], format: MeshFormat) {
     );
     assert!(!mesh.is_empty(), "{format} reader returned an empty mesh");
     through_c_arrays(&mesh);
-    save_and_reload(&mesh, format);
+    save_and_reload(&mesh, format, data.len());
     let up_axis = [UpAxis::X, UpAxis::Y, UpAxis::Z][data.len() % 3];
     let mut job = RestoreJob::new(
         job_decoder(),
@@ -306,9 +309,18 @@ fn through_c_arrays(mesh: &Mesh) {
 /// mesh must come back unchanged (every writer stores exact coordinates); in the others with
 /// the same triangles, except that STL, which has no shared vertices, welds equal positions
 /// and so drops triangles whose corners coincide.
-fn save_and_reload(mesh: &Mesh, source: MeshFormat) {
+///
+/// A 3MF save and reload (a deflated ZIP, then XML) costs more than the rest of an execution,
+/// so the other targets do it for one input in [`THREEMF_ROUND_TRIP_SHARE`], chosen by the
+/// input's length so that replaying an input repeats its checks.
+fn save_and_reload(mesh: &Mesh, source: MeshFormat, input_len: usize) {
     let welded_triangles = mesh.welded(0.0).triangles.len();
+    let with_threemf =
+        source == MeshFormat::ThreeMf || input_len.is_multiple_of(THREEMF_ROUND_TRIP_SHARE);
     for format in MeshFormat::ALL {
+        if format == MeshFormat::ThreeMf && !with_threemf {
+            continue;
+        }
         let bytes = write_mesh_bytes(mesh, format)
             .unwrap_or_else(|e| panic!("a loaded {source} mesh does not save as {format}: {e}"));
         let expected_triangles = if format == MeshFormat::Stl {
