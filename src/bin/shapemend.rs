@@ -555,12 +555,7 @@ fn run(command: Command) -> CliResult {
                     json,
                 },
         } => {
-            let architecture = ShapeDecoderConfig::preset(&preset).ok_or_else(|| {
-                format!(
-                    "unknown preset {preset:?}; presets: {}",
-                    PRESET_NAMES.join(", ")
-                )
-            })?;
+            let architecture = preset_by_name(&preset)?;
             let options = DecoderBenchOptions {
                 points,
                 steps,
@@ -704,6 +699,16 @@ fn dataset(
     Ok(())
 }
 
+/// The architecture preset `name`, or an error listing the known ones.
+fn preset_by_name(name: &str) -> Result<ShapeDecoderConfig, String> {
+    ShapeDecoderConfig::preset(name).ok_or_else(|| {
+        format!(
+            "unknown preset {name:?}; presets: {}",
+            PRESET_NAMES.join(", ")
+        )
+    })
+}
+
 /// What to generate for training.
 struct TrainData {
     class: ShapeClass,
@@ -790,12 +795,7 @@ fn train(
     resume: bool,
     out: &Path,
 ) -> CliResult {
-    let architecture = ShapeDecoderConfig::preset(preset).ok_or_else(|| {
-        format!(
-            "unknown preset {preset:?}; presets: {}",
-            PRESET_NAMES.join(", ")
-        )
-    })?;
+    let architecture = preset_by_name(preset)?;
     let architecture = if no_break {
         architecture.without_break()
     } else {

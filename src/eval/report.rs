@@ -304,53 +304,28 @@ impl EvalReport {
                 } else {
                     a.ran.to_string()
                 };
-                let (c, r) = if dense {
-                    (a.complete_dense, a.restoration_dense)
+                let parts = if dense {
+                    [a.complete_dense, a.restoration_dense]
                 } else {
-                    (a.complete, a.restoration)
+                    [a.complete, a.restoration]
                 };
-                let _ = write!(
-                    out,
-                    "| {class_name} | {label} | {objects} | {} | {} | {} | {} |",
-                    scaled(c.mean),
-                    scaled(c.median),
-                    scaled(r.mean),
-                    scaled(r.median)
-                );
-                if dense {
-                    let _ = write!(
-                        out,
-                        " {} | {} |",
-                        plain(a.complete_normals.mean),
-                        plain(a.restoration_normals.mean)
-                    );
-                }
-                out.push('\n');
+                let normals = dense.then_some([a.complete_normals, a.restoration_normals]);
+                write_table_row(out, [&class_name, label, &objects], parts, normals);
             }
             let floors = self.floors(dataset, class);
-            let (c, r) = if dense {
-                (floors.complete_dense, floors.restoration_dense)
+            let parts = if dense {
+                [floors.complete_dense, floors.restoration_dense]
             } else {
-                (floors.complete, floors.restoration)
+                [floors.complete, floors.restoration]
             };
-            let _ = write!(
+            let normals = dense.then_some([floors.complete_normals, floors.restoration_normals]);
+            let objects = parts[0].count.to_string();
+            write_table_row(
                 out,
-                "| {class_name} | *sampling floor* | {} | {} | {} | {} | {} |",
-                c.count,
-                scaled(c.mean),
-                scaled(c.median),
-                scaled(r.mean),
-                scaled(r.median)
+                [&class_name, "*sampling floor*", &objects],
+                parts,
+                normals,
             );
-            if dense {
-                let _ = write!(
-                    out,
-                    " {} | {} |",
-                    plain(floors.complete_normals.mean),
-                    plain(floors.restoration_normals.mean)
-                );
-            }
-            out.push('\n');
         }
         out.push('\n');
     }
@@ -432,6 +407,29 @@ pub fn write_report(report: &EvalReport, dir: &Path) -> Result<ReportFiles, Eval
 }
 
 /// A Chamfer distance ×1e-4 for a table cell ("–" for none).
+/// One table row: the three label cells, mean and median of C and R (×1e-4), and the mean
+/// normal consistency of C and R when given.
+fn write_table_row(
+    out: &mut String,
+    labels: [&str; 3],
+    [complete, restoration]: [Stats; 2],
+    normals: Option<[Stats; 2]>,
+) {
+    let [class, method, objects] = labels;
+    let _ = write!(
+        out,
+        "| {class} | {method} | {objects} | {} | {} | {} | {} |",
+        scaled(complete.mean),
+        scaled(complete.median),
+        scaled(restoration.mean),
+        scaled(restoration.median)
+    );
+    if let Some([c, r]) = normals {
+        let _ = write!(out, " {} | {} |", plain(c.mean), plain(r.mean));
+    }
+    out.push('\n');
+}
+
 fn scaled(value: f64) -> String {
     if value.is_nan() {
         "–".into()

@@ -155,6 +155,28 @@ unsafe fn job_ref<'a>(job: *const shapemend_job) -> Result<&'a shapemend_job, Ff
     unsafe { borrow(job, "job") }
 }
 
+/// The body of `shapemend_job_infer`, `_ttt` and `_run`: one engine call on the job's pool,
+/// reporting to the host's callback, behind the guard.
+///
+/// # Safety
+/// `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`.
+unsafe fn run_stage(
+    job: *mut shapemend_job,
+    cb: shapemend_progress_fn,
+    userdata: *mut std::ffi::c_void,
+    stage: impl FnOnce(
+        &mut RestoreJob<'static>,
+        &mut dyn FnMut(&Progress) -> bool,
+    ) -> Result<(), JobError>
+    + Send,
+) -> shapemend_status {
+    guard(|| {
+        // SAFETY: per the caller.
+        let job = unsafe { job_ref(job) }?;
+        job.with_engine(&mut HostCallback::new(cb, userdata), stage)
+    })
+}
+
 /// Creates a job that restores with `model`. `options` may be NULL for the defaults; the job
 /// keeps a copy, so the options may be changed or freed afterwards. The job holds a reference
 /// on the model's networks: freeing the model first is allowed.
@@ -283,13 +305,8 @@ pub unsafe extern "C" fn shapemend_job_infer(
     cb: shapemend_progress_fn,
     userdata: *mut std::ffi::c_void,
 ) -> shapemend_status {
-    guard(|| {
-        // SAFETY: per the function's contract.
-        let job = unsafe { job_ref(job) }?;
-        job.with_engine(&mut HostCallback::new(cb, userdata), |engine, progress| {
-            engine.infer(progress)
-        })
-    })
+    // SAFETY: per the function's contract.
+    unsafe { run_stage(job, cb, userdata, |engine, progress| engine.infer(progress)) }
 }
 
 /// Test-time trains a private copy of the networks (`SHAPEMEND_STAGE_TTT` reports). Needs
@@ -304,13 +321,8 @@ pub unsafe extern "C" fn shapemend_job_ttt(
     cb: shapemend_progress_fn,
     userdata: *mut std::ffi::c_void,
 ) -> shapemend_status {
-    guard(|| {
-        // SAFETY: per the function's contract.
-        let job = unsafe { job_ref(job) }?;
-        job.with_engine(&mut HostCallback::new(cb, userdata), |engine, progress| {
-            engine.ttt(progress)
-        })
-    })
+    // SAFETY: per the function's contract.
+    unsafe { run_stage(job, cb, userdata, |engine, progress| engine.ttt(progress)) }
 }
 
 /// `shapemend_job_infer`, then `shapemend_job_ttt`, with one callback for both stages.
@@ -323,13 +335,8 @@ pub unsafe extern "C" fn shapemend_job_run(
     cb: shapemend_progress_fn,
     userdata: *mut std::ffi::c_void,
 ) -> shapemend_status {
-    guard(|| {
-        // SAFETY: per the function's contract.
-        let job = unsafe { job_ref(job) }?;
-        job.with_engine(&mut HostCallback::new(cb, userdata), |engine, progress| {
-            engine.run(progress)
-        })
-    })
+    // SAFETY: per the function's contract.
+    unsafe { run_stage(job, cb, userdata, |engine, progress| engine.run(progress)) }
 }
 
 /// Cancels the running (or next) stage of `job` from any thread: it stops after its current

@@ -101,7 +101,8 @@ impl Default for RestoreOptions {
 impl RestoreOptions {
     /// The reference settings: those of [`FitConfig`], [`TttConfig`] and [`ExtractConfig`]
     /// defaults (1600 fit iterations of 8000 points, 3000 TTT steps, a 257³ grid) and 500k
-    /// samples of a fractured mesh.
+    /// samples of a fractured mesh. One point count serves both stages, so TTT steps draw 8000
+    /// points here, not the reference's 16384.
     pub fn reference() -> Self {
         let fit = FitConfig::default();
         let ttt = TttConfig::default();
@@ -655,6 +656,25 @@ mod tests {
         true
     }
 
+    /// A restoration is a non-empty watertight solid near its input in the caller's frame:
+    /// inside the input's box grown by half its size (the model domain reaches 0.2 of F's size
+    /// past F's box on every side).
+    fn assert_printable_near_input(restoration: &Mesh, input: &Mesh) {
+        assert!(!restoration.is_empty());
+        assert!(restoration.topology().is_watertight());
+        assert!(restoration.volume() > 0.0);
+        let bbox = input.bbox();
+        let grown = Aabb::new(
+            bbox.min - bbox.extent() * 0.5,
+            bbox.max + bbox.extent() * 0.5,
+        );
+        let found = restoration.bbox();
+        assert!(
+            grown.contains(found.min) && grown.contains(found.max),
+            "{found:?} vs input {bbox:?}"
+        );
+    }
+
     #[test]
     fn calls_out_of_order_are_bad_state() {
         let (model, _) = trained_tiny();
@@ -724,21 +744,8 @@ mod tests {
         assert_eq!(stages[0], (Stage::Infer, 0, 150));
         assert_eq!(stages[169], (Stage::Ttt, 19, 20));
         let restoration = job.extract(Part::Restoration, &mut keep_going).unwrap();
-        assert!(!restoration.is_empty());
-        assert!(restoration.topology().is_watertight());
-        assert!(restoration.volume() > 0.0);
-        // Near the input: inside its box grown by half its size (the model domain reaches
-        // 0.2 of F's size past F's box on every side).
+        assert_printable_near_input(&restoration, &input);
         let bbox = input.bbox();
-        let grown = Aabb::new(
-            bbox.min - bbox.extent() * 0.5,
-            bbox.max + bbox.extent() * 0.5,
-        );
-        let found = restoration.bbox();
-        assert!(
-            grown.contains(found.min) && grown.contains(found.max),
-            "{found:?} vs input {bbox:?}"
-        );
         let fractured = job.extract(Part::Fractured, &mut keep_going).unwrap();
         let overlap = Aabb::new(
             fractured.bbox().min.max(bbox.min),
@@ -898,18 +905,6 @@ mod tests {
         job.set_fractured_mesh(&broken.fractured).unwrap();
         job.run(&mut keep_going).unwrap();
         let restoration = job.extract(Part::Restoration, &mut keep_going).unwrap();
-        assert!(!restoration.is_empty());
-        assert!(restoration.topology().is_watertight());
-        assert!(restoration.volume() > 0.0);
-        let bbox = broken.fractured.bbox();
-        let grown = Aabb::new(
-            bbox.min - bbox.extent() * 0.5,
-            bbox.max + bbox.extent() * 0.5,
-        );
-        let found = restoration.bbox();
-        assert!(
-            grown.contains(found.min) && grown.contains(found.max),
-            "{found:?} vs fractured input {bbox:?}"
-        );
+        assert_printable_near_input(&restoration, &broken.fractured);
     }
 }
