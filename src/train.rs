@@ -763,6 +763,10 @@ impl Checkpoint {
         let header: CheckpointHeader =
             serde_json::from_slice(reader.take(header_length as usize, "checkpoint header")?)
                 .map_err(|e| format(e.to_string()))?;
+        header
+            .model
+            .validate()
+            .map_err(|e| format(format!("checkpoint architecture: {e}")))?;
         let decoder = read_tensor_table(&mut reader)?;
         let codes = tensors_to_codes(&read_tensor_table(&mut reader)?, &header)?;
         let best = match reader.u8("best flag")? {
@@ -890,7 +894,7 @@ fn tensors_to_codes(
         header.model.break_latent_dim(),
     ];
     for (table, dim) in [complete, break_].into_iter().zip(dims) {
-        if table.shape != [rows, dim] || table.values.len() != rows * dim {
+        if table.shape != [rows, dim] || Some(table.values.len()) != rows.checked_mul(dim) {
             return Err(bad());
         }
     }
@@ -1158,7 +1162,16 @@ mod tests {
             TrainHooks::default(),
         )
         .unwrap();
-        assert_eq!(Checkpoint::read(&path).unwrap().epochs_done(), 2);
+        let mut absurd = Checkpoint::read(&path).unwrap();
+        assert_eq!(absurd.epochs_done(), 2);
+        absurd.header.model.complete.hidden_layers = 1 << 40;
+        absurd.header.model.complete.width = 1 << 40;
+        let refused = Checkpoint::from_bytes(&absurd.to_bytes().unwrap());
+        assert!(
+            matches!(&refused, Err(TrainError::Checkpoint(ModelFileError::Format(m))) if m.contains("limits")),
+            "{:?}",
+            refused.err()
+        );
         let resumed = resume(
             &path,
             &shapes,

@@ -32,6 +32,16 @@ pub const LEAKY_SLOPE: f64 = 0.01;
 /// kernels busy, small enough that the activations of the paper preset stay near 100 MB.
 pub const OCCUPANCY_BATCH: usize = 32_768;
 
+/// Largest accepted latent size of a network: far above any real model (the largest preset has
+/// 200), and small enough that nothing computed from a configuration (layer lists, parameter
+/// counts, code vectors) overflows or asks for an absurd allocation. Configurations come from
+/// files, so these bounds stop a few header bytes from aborting the process.
+pub const MAX_LATENT_DIM: usize = 1 << 16;
+/// Largest accepted layer width (the largest preset has 512); see [`MAX_LATENT_DIM`].
+pub const MAX_WIDTH: usize = 1 << 16;
+/// Largest accepted hidden-layer count (the largest preset has 8); see [`MAX_LATENT_DIM`].
+pub const MAX_HIDDEN_LAYERS: usize = 1 << 10;
+
 /// Dropout masks are drawn in chunks of this many values, each from its own ChaCha stream, so the
 /// masks are identical for any number of rayon threads.
 const DROPOUT_CHUNK: usize = 16_384;
@@ -139,9 +149,26 @@ impl DecoderConfig {
         self
     }
 
-    /// Checks that the layout is buildable.
+    /// Checks that the sizes are below [`MAX_LATENT_DIM`], [`MAX_WIDTH`] and
+    /// [`MAX_HIDDEN_LAYERS`], so that the layer list and parameter count can be computed.
+    pub fn check_size(&self) -> Result<(), DecoderError> {
+        if self.latent_dim > MAX_LATENT_DIM
+            || self.width > MAX_WIDTH
+            || self.hidden_layers > MAX_HIDDEN_LAYERS
+        {
+            return Err(DecoderError::InvalidConfig(format!(
+                "latent size {}, width {} and {} hidden layers exceed the limits \
+                 {MAX_LATENT_DIM}, {MAX_WIDTH} and {MAX_HIDDEN_LAYERS}",
+                self.latent_dim, self.width, self.hidden_layers
+            )));
+        }
+        Ok(())
+    }
+
+    /// Checks that the layout is buildable (sizes within limits, skip layer in range).
     pub fn validate(&self) -> Result<(), DecoderError> {
         let invalid = |message: String| Err(DecoderError::InvalidConfig(message));
+        self.check_size()?;
         if self.latent_dim == 0 {
             return invalid("latent_dim must be at least 1".into());
         }
@@ -342,6 +369,15 @@ impl ShapeDecoderConfig {
     pub fn without_break(mut self) -> Self {
         self.break_ = None;
         self
+    }
+
+    /// Checks the sizes of both networks (see [`DecoderConfig::check_size`]).
+    pub fn check_size(&self) -> Result<(), DecoderError> {
+        self.complete.check_size()?;
+        if let Some(break_) = &self.break_ {
+            break_.check_size()?;
+        }
+        Ok(())
     }
 
     /// Checks both networks.
@@ -1103,6 +1139,22 @@ mod tests {
 
     fn device() -> Device {
         Device::flex()
+    }
+
+    #[test]
+    fn absurd_sizes_are_refused_before_anything_is_computed_from_them() {
+        let mut config = ShapeDecoderConfig::tiny();
+        config.complete.width = 1 << 40;
+        config.complete.hidden_layers = 1 << 40;
+        assert!(config.check_size().is_err());
+        assert!(config.validate().is_err());
+        let mut config = ShapeDecoderConfig::tiny();
+        config.break_.as_mut().unwrap().latent_dim = MAX_LATENT_DIM + 1;
+        assert!(matches!(
+            config.validate(),
+            Err(DecoderError::InvalidConfig(m)) if m.contains("limits")
+        ));
+        assert!(ShapeDecoderConfig::tiny().validate().is_ok());
     }
 
     #[test]

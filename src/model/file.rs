@@ -48,15 +48,6 @@ const MAX_NAME_BYTES: u16 = 256;
 /// Largest accepted tensor rank.
 const MAX_RANK: u8 = 4;
 
-/// Largest accepted latent size, layer width and hidden-layer count of either network: far
-/// above any real model (the largest preset has 256, 512 and 8), and small enough that nothing
-/// computed from them (layer lists, parameter counts, code vectors) overflows or asks for an
-/// absurd allocation before the weights are compared with the file. A header is only a few bytes, so
-/// without these bounds a tiny file could make the loader abort the process.
-const MAX_LATENT_DIM: usize = 1 << 16;
-const MAX_WIDTH: usize = 1 << 16;
-const MAX_HIDDEN_LAYERS: usize = 1 << 10;
-
 /// Why a model file could not be written or read.
 #[derive(Debug, Error)]
 pub enum ModelFileError {
@@ -425,27 +416,12 @@ fn parse(bytes: &[u8]) -> Result<(ModelHeader, Vec<NamedTensor>), ModelFileError
     Ok((header, tensors))
 }
 
-/// Rejects network sizes no model file can hold, before anything is computed from them.
+/// Rejects network sizes no model file can hold, before anything is computed from them: a
+/// header is a few bytes, so an absurd size in it is damage, not another architecture.
 fn check_architecture_size(architecture: &ShapeDecoderConfig) -> Result<(), ModelFileError> {
-    let networks = std::iter::once(("complete", &architecture.complete)).chain(
-        architecture
-            .break_
-            .as_ref()
-            .map(|network| ("break", network)),
-    );
-    for (name, network) in networks {
-        if network.latent_dim > MAX_LATENT_DIM
-            || network.width > MAX_WIDTH
-            || network.hidden_layers > MAX_HIDDEN_LAYERS
-        {
-            return Err(ModelFileError::Format(format!(
-                "the {name} network (latent size {}, width {}, {} hidden layers) is implausible: \
-                 the limits are {MAX_LATENT_DIM}, {MAX_WIDTH} and {MAX_HIDDEN_LAYERS}",
-                network.latent_dim, network.width, network.hidden_layers
-            )));
-        }
-    }
-    Ok(())
+    architecture
+        .check_size()
+        .map_err(|e| ModelFileError::Format(e.to_string()))
 }
 
 /// CRC-32 (IEEE 802.3, reflected, as in zip and PNG).
