@@ -9,7 +9,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
-use shapemend::bench::{DecoderBenchOptions, bench_decoder};
+use shapemend::bench::{self, DecoderBenchOptions, bench_decoder};
 use shapemend::data::dataset::{TrainingShape, VALIDATION_SEED_OFFSET, make_training_shape};
 use shapemend::data::fracture::{FractureConfig, fracture_mesh};
 use shapemend::data::shapes::{ProceduralShape, ShapeClass};
@@ -19,6 +19,7 @@ use shapemend::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, chamfer};
 use shapemend::geometry::transform::UpAxis;
 use shapemend::model::decoder::{PRESET_NAMES, Part, ShapeDecoder, ShapeDecoderConfig};
 use shapemend::model::file::ModelFile;
+use shapemend::model::fused::Kernel;
 use shapemend::restore::job::{Progress, RestoreJob, RestoreOptions, Stage};
 use shapemend::train::{TrainConfig, TrainHooks, TrainProgress};
 
@@ -51,6 +52,43 @@ enum BenchCommand {
         #[arg(long, default_value_t = 2)]
         threads: usize,
         /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Whole restores of a shipped example: time per stage, CD(R) against its ground truth and
+    /// peak memory, for the fast settings on the fused kernel (with and without TTT), on burn,
+    /// and (with `--reference`) the reference settings.
+    Restore {
+        /// Model file.
+        #[arg(long, default_value = "models/mug.smm")]
+        model: PathBuf,
+        /// Example directory with fractured.stl and restoration.stl (the ground truth).
+        #[arg(long, default_value = "examples/mug")]
+        example: PathBuf,
+        /// Also run the reference settings (about 10 minutes on two cores).
+        #[arg(long)]
+        reference: bool,
+        /// Print JSON instead of a Markdown table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Everything for the README's performance table: the decoder at the cpu and paper presets,
+    /// then the restores of `bench restore --reference`, as Markdown (or JSON).
+    All {
+        /// Model file of the restores.
+        #[arg(long, default_value = "models/mug.smm")]
+        model: PathBuf,
+        /// Example directory of the restores.
+        #[arg(long, default_value = "examples/mug")]
+        example: PathBuf,
+        /// Points per step of the paper preset (smaller than the cpu preset's 16384 to keep the
+        /// burn and torch runs of 3.2M parameters short).
+        #[arg(long, default_value_t = 4096)]
+        paper_points: usize,
+        /// Skip the reference-settings restore.
+        #[arg(long)]
+        no_reference: bool,
+        /// Print JSON instead of Markdown.
         #[arg(long)]
         json: bool,
     },
@@ -226,6 +264,10 @@ enum Command {
         /// Worker threads (0: all cores).
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// Implementation of the network work: auto (the fused CPU kernel where it applies),
+        /// burn or fused.
+        #[arg(long, default_value = "auto")]
+        kernel: Kernel,
     },
     /// Evaluate restoration methods on procedural test shapes (never trained on): Markdown
     /// tables, a CSV row per object and method, and cumulative error curves (PNG).
@@ -459,6 +501,7 @@ fn run(command: Command) -> CliResult {
             reference,
             threads,
             ttt_learning_rate,
+            kernel,
         } => {
             let defaults = if reference {
                 RestoreOptions::reference()
@@ -478,6 +521,7 @@ fn run(command: Command) -> CliResult {
                 },
                 grid_resolution: resolution.unwrap_or(defaults.grid_resolution),
                 ttt_learning_rate: ttt_learning_rate.unwrap_or(defaults.ttt_learning_rate),
+                kernel,
                 ..defaults
             };
             restore(&model, &fractured, &output, complete.as_deref(), options)
@@ -568,6 +612,64 @@ fn run(command: Command) -> CliResult {
                 println!("{}", serde_json::to_string(&bench)?);
             } else {
                 println!("{}", serde_json::to_string_pretty(&bench)?);
+            }
+            Ok(())
+        }
+        Command::Bench {
+            what:
+                BenchCommand::Restore {
+                    model,
+                    example,
+                    reference,
+                    json,
+                },
+        } => {
+            let runs = bench_restores(&model, &example, reference)?;
+            if json {
+                println!("{}", serde_json::to_string(&runs)?);
+            } else {
+                println!("{}", bench::restore::markdown_table(&runs));
+            }
+            Ok(())
+        }
+        Command::Bench {
+            what:
+                BenchCommand::All {
+                    model,
+                    example,
+                    paper_points,
+                    no_reference,
+                    json,
+                },
+        } => {
+            let machine = bench::machine_description();
+            let mut decoders = Vec::new();
+            for (preset, points) in [("cpu", 16_384), ("paper", paper_points)] {
+                eprintln!("decoder bench: {preset} preset, {points} points");
+                let options = DecoderBenchOptions {
+                    points,
+                    ..DecoderBenchOptions::default()
+                };
+                decoders.push((preset, bench_decoder(&preset_by_name(preset)?, &options)?));
+            }
+            let restores = bench_restores(&model, &example, !no_reference)?;
+            if json {
+                let decoder: serde_json::Map<String, serde_json::Value> = decoders
+                    .iter()
+                    .map(|(preset, b)| Ok(((*preset).to_string(), serde_json::to_value(b)?)))
+                    .collect::<Result<_, serde_json::Error>>()?;
+                println!(
+                    "{}",
+                    serde_json::json!({"machine": machine, "decoder": decoder, "restore": restores})
+                );
+            } else {
+                println!("Machine: {machine}; 2 threads per path.\n");
+                print!("{}", bench::decoder::MARKDOWN_HEADER);
+                for (preset, b) in &decoders {
+                    print!("{}", bench::decoder::markdown_rows(b, preset));
+                }
+                println!();
+                print!("{}", bench::restore::markdown_table(&restores));
             }
             Ok(())
         }
@@ -897,6 +999,25 @@ fn eval(config: &EvalConfig, methods: &mut [EvalMethod], out: &Path) -> CliResul
         files.curves.display()
     );
     Ok(())
+}
+
+/// The restores of `bench restore` on the example in `example` (fractured.stl, restoration.stl).
+fn bench_restores(
+    model_path: &Path,
+    example: &Path,
+    reference: bool,
+) -> Result<Vec<bench::RestoreBenchRun>, Box<dyn std::error::Error>> {
+    let model = ModelFile::load(model_path, &burn::prelude::Device::flex())?;
+    let fractured = read_mesh(&example.join("fractured.stl"))?;
+    let truth = read_mesh(&example.join("restoration.stl"))?;
+    let variants = bench::RestoreVariant::standard(reference);
+    Ok(bench::bench_restore(
+        model.decoder(),
+        &fractured,
+        &truth,
+        &variants,
+        &mut |label| eprintln!("restore bench: {label}"),
+    )?)
 }
 
 fn restore(

@@ -324,6 +324,7 @@ mod tests {
             clearance: -0.5,
             infer_learning_rate: 1e-2,
             ttt_learning_rate: 2e-3,
+            kernel: crate::model::fused::Kernel::Auto,
         };
         assert_eq!(unsafe { &*o }.options, want);
         unsafe { shapemend_options_free(o) };

@@ -15,8 +15,11 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::model::decoder::{DecoderError, LatentCodes, ShapeDecoder};
+use crate::model::decoder::{DecoderError, LatentCodes, ShapeDecoder, ShapeDecoderConfig};
 pub use crate::model::decoder::{Latents, Part};
+use crate::model::fused::{
+    Adam, Batch, FusedDecoderPair, FusedError, FusedWorkspace, GradientScope, Kernel, Objective,
+};
 use crate::model::loss::{FitLossWeights, fit_loss, scalar};
 
 /// Adam's ε (PyTorch's default; burn's 1e-5 would swamp the tiny gradients of the scaled loss).
@@ -40,6 +43,19 @@ pub enum OptimiseError {
     /// The loss became NaN or infinite.
     #[error("the optimisation diverged at step {0}")]
     Diverged(usize),
+}
+
+impl From<FusedError> for OptimiseError {
+    fn from(error: FusedError) -> Self {
+        match error {
+            FusedError::Decoder(error) => Self::Model(error),
+            FusedError::NoBreakNetwork => {
+                Self::Model(DecoderError::NoBreakNetwork(Part::Restoration))
+            }
+            FusedError::InvalidBatch(message) => Self::InvalidSamples(message),
+            other => Self::InvalidConfig(other.to_string()),
+        }
+    }
 }
 
 /// What is known of the broken object: points in the model frame and whether each lies inside
@@ -105,6 +121,9 @@ pub struct FitConfig {
     pub seed: u64,
     /// Loss weights.
     pub weights: FitLossWeights,
+    /// Which implementation runs the fit.
+    #[serde(default)]
+    pub kernel: Kernel,
 }
 
 impl Default for FitConfig {
@@ -117,38 +136,86 @@ impl Default for FitConfig {
             init_std: 0.01,
             seed: 0,
             weights: FitLossWeights::default(),
+            kernel: Kernel::Auto,
         }
     }
 }
 
-/// Draws `count` point indices, half from `inside` and the rest from `outside`, with
-/// replacement, into a `[1, count, 3]` point tensor and `[1, count]` 0/1 labels.
-pub(crate) fn draw_balanced(
-    observed: &ObservedSamples,
-    inside: &[u32],
-    outside: &[u32],
-    count: usize,
-    rng: &mut ChaCha8Rng,
-    device: &Device,
-) -> (Vec<u32>, Tensor<3>, Tensor<2>) {
-    let mut indices = Vec::with_capacity(count);
-    for k in 0..count {
-        let side = if k < count / 2 { inside } else { outside };
-        indices.push(side[rng.random_range(0..side.len())]);
+/// Points drawn for one optimisation step: indices into the observed samples, their model-frame
+/// coordinates (`[count, 3]` flat) and their F labels as 0/1.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Draw {
+    pub indices: Vec<u32>,
+    pub xyz: Vec<f32>,
+    pub fractured: Vec<f32>,
+    /// R̂ labels of test-time training as 0/1 (filled by its caller).
+    pub pseudo_restoration: Vec<f32>,
+}
+
+impl Draw {
+    /// Draws `count` point indices, half from `inside` and the rest from `outside`, with
+    /// replacement (as the reference's random indices), reusing this draw's buffers.
+    pub fn balanced(
+        &mut self,
+        observed: &ObservedSamples,
+        inside: &[u32],
+        outside: &[u32],
+        count: usize,
+        rng: &mut ChaCha8Rng,
+    ) {
+        self.indices.clear();
+        for k in 0..count {
+            let side = if k < count / 2 { inside } else { outside };
+            self.indices.push(side[rng.random_range(0..side.len())]);
+        }
+        self.xyz.clear();
+        self.xyz.extend(
+            self.indices
+                .iter()
+                .flat_map(|&i| observed.points[i as usize]),
+        );
+        self.fractured.clear();
+        self.fractured.extend(
+            self.indices
+                .iter()
+                .map(|&i| f32::from(u8::from(observed.fractured[i as usize]))),
+        );
     }
-    let xyz: Vec<f32> = indices
-        .iter()
-        .flat_map(|&i| observed.points[i as usize])
-        .collect();
-    let labels: Vec<f32> = indices
-        .iter()
-        .map(|&i| f32::from(u8::from(observed.fractured[i as usize])))
-        .collect();
-    (
-        indices,
-        Tensor::<3>::from_data(TensorData::new(xyz, [1, count, 3]), device),
-        Tensor::<2>::from_data(TensorData::new(labels, [1, count]), device),
-    )
+
+    /// The points as a `[1, count, 3]` tensor and the labels as `[1, count]`, for the burn path.
+    pub fn tensors(&self, device: &Device) -> (Tensor<3>, Tensor<2>) {
+        let count = self.indices.len();
+        (
+            Tensor::<3>::from_data(TensorData::new(self.xyz.clone(), [1, count, 3]), device),
+            Tensor::<2>::from_data(TensorData::new(self.fractured.clone(), [1, count]), device),
+        )
+    }
+}
+
+/// The starting codes of a fit: every value drawn from N(0, init_std) by `rng`, z_C first (the
+/// order of [`LatentCodes::init`], so both kernels start from the same codes).
+fn initial_codes(
+    architecture: &ShapeDecoderConfig,
+    config: &FitConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<Latents, OptimiseError> {
+    let normal = Normal::new(0.0f32, config.init_std)
+        .map_err(|e| OptimiseError::InvalidConfig(e.to_string()))?;
+    let mut draw = |dim: usize| (0..dim).map(|_| normal.sample(rng)).collect();
+    Ok(Latents {
+        complete: draw(architecture.complete.latent_dim),
+        break_: draw(architecture.break_latent_dim()),
+    })
+}
+
+/// The learning rate of 0-based `iteration`: the initial rate, times the decay factor from the
+/// middle iteration on.
+fn fit_learning_rate(config: &FitConfig, iteration: usize) -> f64 {
+    if iteration >= config.iterations / 2 {
+        config.learning_rate * config.decay_factor
+    } else {
+        config.learning_rate
+    }
 }
 
 /// Fits z_C and z_B of `model` to the observed fractured part.
@@ -168,27 +235,53 @@ pub fn fit_latents(
             "points_per_iteration must be at least 2 and learning_rate positive".into(),
         ));
     }
-    let normal = Normal::new(0.0f32, config.init_std)
-        .map_err(|e| OptimiseError::InvalidConfig(e.to_string()))?;
     let (inside, outside) = observed.split()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let start = initial_codes(&model.config(), config, &mut rng)?;
+    let sides = Sides {
+        observed,
+        inside: &inside,
+        outside: &outside,
+    };
+    if config.kernel.runs_fused(model)? {
+        fit_fused(model, sides, start, config, rng, progress)
+    } else {
+        fit_burn(model, sides, start, config, rng, progress)
+    }
+}
+
+/// The observed samples split by side of F.
+#[derive(Clone, Copy)]
+pub(crate) struct Sides<'a> {
+    pub observed: &'a ObservedSamples,
+    pub inside: &'a [u32],
+    pub outside: &'a [u32],
+}
+
+fn fit_burn(
+    model: &ShapeDecoder,
+    sides: Sides<'_>,
+    start: Latents,
+    config: &FitConfig,
+    mut rng: ChaCha8Rng,
+    progress: &mut dyn FnMut(usize, usize, f32) -> bool,
+) -> Result<Latents, OptimiseError> {
     // Frozen networks on the plain device: gradients flow only into the codes.
     let frozen = model.valid();
     let plain = frozen.device().without_autodiff();
     let train_device = plain.clone().autodiff();
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let architecture = frozen.config();
-    let mut codes = LatentCodes::init(&architecture, 1, || normal.sample(&mut rng), &train_device);
+    let mut codes = LatentCodes::from_rows(std::slice::from_ref(&start), None, &train_device);
     let mut optimizer = AdamConfig::new().with_epsilon(ADAM_EPSILON).init();
-    let decay_from = config.iterations / 2;
+    let mut draw = Draw::default();
     for iteration in 0..config.iterations {
-        let (_, xyz, fractured) = draw_balanced(
-            observed,
-            &inside,
-            &outside,
+        draw.balanced(
+            sides.observed,
+            sides.inside,
+            sides.outside,
             config.points_per_iteration,
             &mut rng,
-            &plain,
         );
+        let (xyz, fractured) = draw.tensors(&plain);
         let (zc, zb) = codes.tensors();
         let logits = frozen.forward(zc.clone(), zb.clone(), xyz);
         let loss = fit_loss(&logits, fractured, zc, zb, &config.weights);
@@ -198,12 +291,7 @@ pub fn fit_latents(
         }
         let mut grads = loss.total.backward();
         let code_grads = GradientsParams::from_module(&mut grads, &codes);
-        let lr = if iteration >= decay_from {
-            config.learning_rate * config.decay_factor
-        } else {
-            config.learning_rate
-        };
-        codes = optimizer.step(lr, codes, code_grads);
+        codes = optimizer.step(fit_learning_rate(config, iteration), codes, code_grads);
         if !progress(iteration + 1, config.iterations, value) {
             return Err(OptimiseError::Cancelled);
         }
@@ -212,6 +300,73 @@ pub fn fit_latents(
         .to_latents()
         .pop()
         .ok_or_else(|| OptimiseError::InvalidConfig("no codes".into()))
+}
+
+/// The same fit on the fused kernel: forward and the latent-only backward on host buffers, the
+/// codes updated by the host Adam (the update of burn's, so both paths agree to rounding).
+fn fit_fused(
+    model: &ShapeDecoder,
+    sides: Sides<'_>,
+    start: Latents,
+    config: &FitConfig,
+    mut rng: ChaCha8Rng,
+    progress: &mut dyn FnMut(usize, usize, f32) -> bool,
+) -> Result<Latents, OptimiseError> {
+    let pair = FusedDecoderPair::from_decoder(model)?;
+    let mut workspace = FusedWorkspace::new(0);
+    let complete_dim = start.complete.len();
+    let mut codes: Vec<f32> = start
+        .complete
+        .iter()
+        .chain(&start.break_)
+        .copied()
+        .collect();
+    let mut gradient = vec![0.0f32; codes.len()];
+    let mut optimizer = Adam::new(ADAM_EPSILON);
+    let mut draw = Draw::default();
+    for iteration in 0..config.iterations {
+        draw.balanced(
+            sides.observed,
+            sides.inside,
+            sides.outside,
+            config.points_per_iteration,
+            &mut rng,
+        );
+        let (complete_latents, break_latents) = codes.split_at(complete_dim);
+        let batch = Batch {
+            shapes: 1,
+            points_per_shape: draw.indices.len(),
+            xyz: &draw.xyz,
+            complete_latents,
+            break_latents,
+        };
+        let objective = Objective::Fit {
+            fractured: &draw.fractured,
+            weights: config.weights,
+        };
+        let report = pair.loss_and_gradients(
+            &mut workspace,
+            &batch,
+            &objective,
+            GradientScope::LatentsOnly,
+            None,
+        )?;
+        if !report.total.is_finite() {
+            return Err(OptimiseError::Diverged(iteration + 1));
+        }
+        let grads = workspace.gradients();
+        gradient[..complete_dim].copy_from_slice(&grads.complete_latents);
+        gradient[complete_dim..].copy_from_slice(&grads.break_latents);
+        optimizer.step(&mut codes, &gradient, fit_learning_rate(config, iteration));
+        if !progress(iteration + 1, config.iterations, report.total) {
+            return Err(OptimiseError::Cancelled);
+        }
+    }
+    let break_ = codes.split_off(complete_dim);
+    Ok(Latents {
+        complete: codes,
+        break_,
+    })
 }
 
 /// Occupancy of `part` at model-frame `points` (batched, no autodiff, dropout off); what mesh
@@ -307,6 +462,54 @@ pub(crate) mod tests {
         // Same seed, same fit.
         let again = fit_latents(model, &observed, &quick_fit(), &mut |_, _, _| true).unwrap();
         assert_eq!(again, fitted);
+    }
+
+    /// Largest absolute difference of two code pairs.
+    pub(crate) fn code_difference(a: &Latents, b: &Latents) -> f32 {
+        a.complete
+            .iter()
+            .zip(&b.complete)
+            .chain(a.break_.iter().zip(&b.break_))
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn both_kernels_fit_the_same_codes() {
+        let (model, _) = trained_tiny();
+        let observed = observed_sphere();
+        let run = |kernel| {
+            let config = FitConfig {
+                iterations: 40,
+                kernel,
+                ..quick_fit()
+            };
+            let mut losses = Vec::new();
+            let codes = fit_latents(model, &observed, &config, &mut |_, _, loss| {
+                losses.push(loss);
+                true
+            })
+            .unwrap();
+            (codes, losses)
+        };
+        let (burn, burn_losses) = run(Kernel::Burn);
+        let (fused, fused_losses) = run(Kernel::Fused);
+        let (auto, _) = run(Kernel::Auto);
+        assert_eq!(auto, fused, "Auto picks the fused kernel on the CPU");
+        for (a, b) in burn_losses.iter().zip(&fused_losses) {
+            assert!((a - b).abs() <= 1e-4 * a.abs().max(1.0), "loss {a} vs {b}");
+        }
+        let difference = code_difference(&burn, &fused);
+        assert!(difference < 1e-4, "codes differ by {difference}");
+        assert_ne!(
+            fused,
+            initial_codes(
+                &model.config(),
+                &quick_fit(),
+                &mut ChaCha8Rng::seed_from_u64(3)
+            )
+            .unwrap()
+        );
     }
 
     #[test]

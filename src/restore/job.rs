@@ -24,6 +24,7 @@ use crate::geometry::transform::MODEL_DOMAIN_HALF_EXTENT;
 use crate::geometry::winding::WindingNumber;
 use crate::geometry::{Aabb, Mesh, Occupancy, Similarity, UpAxis};
 use crate::model::decoder::ShapeDecoder;
+use crate::model::fused::{FusedDecoderPair, FusedWorkspace, Kernel};
 
 /// Share of the mesh samples drawn uniformly in the model domain; the rest lie near the surface.
 const UNIFORM_SAMPLE_SHARE: f64 = 0.2;
@@ -67,6 +68,9 @@ pub struct RestoreOptions {
     pub ttt_learning_rate: f64,
     /// Points sampled from a fractured mesh (20 % uniform, 80 % near its surface).
     pub sample_count: usize,
+    /// Which implementation runs the fit, test-time training and extraction
+    /// ([`Kernel::Auto`]: the fused CPU kernel for a decoder pair on the CPU).
+    pub kernel: Kernel,
 }
 
 /// Latent-fit iterations of the interactive settings (reference 1600).
@@ -120,6 +124,7 @@ impl RestoreOptions {
             infer_learning_rate: fit.learning_rate,
             ttt_learning_rate: ttt.peak_lr,
             sample_count: 500_000,
+            kernel: fit.kernel,
         }
     }
 }
@@ -389,6 +394,7 @@ impl<'m> RestoreJob<'m> {
             points_per_iteration: self.options.points_per_iteration,
             learning_rate: self.options.infer_learning_rate,
             seed: self.options.seed,
+            kernel: self.options.kernel,
             ..FitConfig::default()
         };
         let started = Instant::now();
@@ -444,6 +450,7 @@ impl<'m> RestoreJob<'m> {
             cosine_start_lr: defaults.cosine_start_lr * rate_scale,
             final_lr: defaults.final_lr * rate_scale,
             seed: self.options.seed,
+            kernel: self.options.kernel,
             ..defaults
         };
         let started = Instant::now();
@@ -507,12 +514,27 @@ impl<'m> RestoreJob<'m> {
             // The evaluator cannot return an error: keep the first one and hand back NaN, which
             // makes the extraction stop, then report the kept error instead.
             let mut model_error = None;
-            let mut evaluate = |points: &[Vec3]| match decoder.occupancy(latents, points, part) {
-                Ok(values) => values,
-                Err(error) => {
+            let mut fused = match self.options.kernel.runs_fused(decoder) {
+                Ok(true) => Some((
+                    FusedDecoderPair::from_decoder(decoder).map_err(OptimiseError::from)?,
+                    FusedWorkspace::new(0),
+                )),
+                Ok(false) => None,
+                Err(error) => return Err(JobError::Optimise(error.into())),
+            };
+            let mut evaluate = |points: &[Vec3]| {
+                let values = match &mut fused {
+                    Some((pair, workspace)) => pair
+                        .occupancy(workspace, latents, points, part)
+                        .map_err(OptimiseError::from),
+                    None => decoder
+                        .occupancy(latents, points, part)
+                        .map_err(OptimiseError::from),
+                };
+                values.unwrap_or_else(|error| {
                     model_error.get_or_insert(error);
                     vec![f32::NAN; points.len()]
-                }
+                })
             };
             let mut report = |done: usize, total: usize| {
                 step_allowed(
@@ -528,7 +550,7 @@ impl<'m> RestoreJob<'m> {
             };
             let extracted = extract_multires(&config, &mut evaluate, &mut report);
             if let Some(error) = model_error {
-                return Err(JobError::Optimise(OptimiseError::Model(error)));
+                return Err(JobError::Optimise(error));
             }
             let mut mesh = extracted?.mesh;
             if part == Part::Restoration {

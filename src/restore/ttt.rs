@@ -11,13 +11,15 @@
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Tensor, TensorData};
 use glam::Vec3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::fit::{ADAM_EPSILON, Latents, ObservedSamples, OptimiseError, Part, draw_balanced};
+use super::fit::{ADAM_EPSILON, Draw, Latents, ObservedSamples, OptimiseError, Part, Sides};
 use crate::model::decoder::{DecoderError, LatentCodes, ShapeDecoder};
+use crate::model::fused::{Adam, Batch, FusedDecoderPair, FusedWorkspace, Kernel, Objective};
 use crate::model::loss::{scalar, ttt_loss};
 
 /// Settings of a test-time training; the defaults are the reference's.
@@ -41,6 +43,9 @@ pub struct TttConfig {
     pub complete_threshold: f32,
     /// Seed of the draws and the dropout masks.
     pub seed: u64,
+    /// Which implementation runs the training.
+    #[serde(default)]
+    pub kernel: Kernel,
 }
 
 impl Default for TttConfig {
@@ -55,6 +60,7 @@ impl Default for TttConfig {
             final_lr: 1e-3,
             complete_threshold: 0.5,
             seed: 0,
+            kernel: Kernel::Auto,
         }
     }
 }
@@ -85,11 +91,19 @@ pub fn pseudo_restoration(
 ) -> Result<Vec<bool>, OptimiseError> {
     let points: Vec<Vec3> = observed.points.iter().map(|&p| p.into()).collect();
     let complete = model.occupancy(latents, &points, Part::Complete)?;
-    Ok(complete
+    Ok(label_pseudo_restoration(&complete, observed, threshold))
+}
+
+fn label_pseudo_restoration(
+    complete: &[f32],
+    observed: &ObservedSamples,
+    threshold: f32,
+) -> Vec<bool> {
+    complete
         .iter()
         .zip(&observed.fractured)
         .map(|(&c, &f)| c > threshold && !f)
-        .collect())
+        .collect()
 }
 
 /// Trains a private copy of `model` and the codes `latents` on the observed object and returns
@@ -114,8 +128,49 @@ pub fn test_time_train(
     }
     let (inside, outside) = observed.split()?;
     latents.check(&model.config())?;
-    let pseudo = pseudo_restoration(model, latents, observed, config.complete_threshold)?;
+    let sides = Sides {
+        observed,
+        inside: &inside,
+        outside: &outside,
+    };
+    if config.kernel.runs_fused(model)? {
+        ttt_fused(model, latents, sides, config, progress)
+    } else {
+        ttt_burn(model, latents, sides, config, progress)
+    }
+}
 
+/// Draws a TTT step's points and fills their R̂ labels from `pseudo`.
+fn draw_step(
+    sides: Sides<'_>,
+    draw: &mut Draw,
+    config: &TttConfig,
+    rng: &mut ChaCha8Rng,
+    pseudo: &[bool],
+) {
+    draw.balanced(
+        sides.observed,
+        sides.inside,
+        sides.outside,
+        config.points_per_step,
+        rng,
+    );
+    draw.pseudo_restoration.clear();
+    draw.pseudo_restoration.extend(
+        draw.indices
+            .iter()
+            .map(|&i| f32::from(u8::from(pseudo[i as usize]))),
+    );
+}
+
+fn ttt_burn(
+    model: &ShapeDecoder,
+    latents: &Latents,
+    sides: Sides<'_>,
+    config: &TttConfig,
+    progress: &mut dyn FnMut(usize, usize, f32) -> bool,
+) -> Result<(ShapeDecoder, Latents), OptimiseError> {
+    let pseudo = pseudo_restoration(model, latents, sides.observed, config.complete_threshold)?;
     let plain = model.device().without_autodiff();
     let train_device = plain.clone().autodiff();
     // `valid` then `train` gives trainable copies of the weights on the autodiff device; the
@@ -125,21 +180,12 @@ pub fn test_time_train(
     let mut network_optimizer = AdamConfig::new().with_epsilon(ADAM_EPSILON).init();
     let mut code_optimizer = AdamConfig::new().with_epsilon(ADAM_EPSILON).init();
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut draw = Draw::default();
     for step in 0..config.steps {
-        let (indices, xyz, fractured) = draw_balanced(
-            observed,
-            &inside,
-            &outside,
-            config.points_per_step,
-            &mut rng,
-            &plain,
-        );
-        let pseudo_labels: Vec<f32> = indices
-            .iter()
-            .map(|&i| f32::from(u8::from(pseudo[i as usize])))
-            .collect();
-        let pseudo_labels = burn::tensor::Tensor::<2>::from_data(
-            burn::tensor::TensorData::new(pseudo_labels, [1, indices.len()]),
+        draw_step(sides, &mut draw, config, &mut rng, &pseudo);
+        let (xyz, fractured) = draw.tensors(&plain);
+        let pseudo_labels = Tensor::<2>::from_data(
+            TensorData::new(draw.pseudo_restoration.clone(), [1, draw.indices.len()]),
             &plain,
         );
         let (zc, zb) = codes.tensors();
@@ -167,9 +213,83 @@ pub fn test_time_train(
     Ok((decoder.valid(), latents))
 }
 
+/// The same training on the fused kernel: a private [`FusedDecoderPair`] with host Adam states
+/// (the update of burn's), dropout masks drawn from the same generator as the burn path's.
+fn ttt_fused(
+    model: &ShapeDecoder,
+    latents: &Latents,
+    sides: Sides<'_>,
+    config: &TttConfig,
+    progress: &mut dyn FnMut(usize, usize, f32) -> bool,
+) -> Result<(ShapeDecoder, Latents), OptimiseError> {
+    let mut pair = FusedDecoderPair::from_decoder(model)?;
+    let mut workspace = FusedWorkspace::new(0);
+    let points: Vec<Vec3> = sides.observed.points.iter().map(|&p| p.into()).collect();
+    let complete = pair.occupancy(&mut workspace, latents, &points, Part::Complete)?;
+    drop(points);
+    let pseudo = label_pseudo_restoration(&complete, sides.observed, config.complete_threshold);
+    let complete_dim = latents.complete.len();
+    let mut codes: Vec<f32> = latents
+        .complete
+        .iter()
+        .chain(&latents.break_)
+        .copied()
+        .collect();
+    let mut code_gradient = vec![0.0f32; codes.len()];
+    let mut network_optimizer = Adam::new(ADAM_EPSILON);
+    let mut code_optimizer = Adam::new(ADAM_EPSILON);
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut draw = Draw::default();
+    for step in 0..config.steps {
+        draw_step(sides, &mut draw, config, &mut rng, &pseudo);
+        let (complete_latents, break_latents) = codes.split_at(complete_dim);
+        let batch = Batch {
+            shapes: 1,
+            points_per_shape: draw.indices.len(),
+            xyz: &draw.xyz,
+            complete_latents,
+            break_latents,
+        };
+        let objective = Objective::Ttt {
+            fractured: &draw.fractured,
+            pseudo_restoration: &draw.pseudo_restoration,
+            alpha: config.alpha,
+        };
+        let lr = config.learning_rate(step);
+        let report = pair.train_step(
+            &mut workspace,
+            &batch,
+            &objective,
+            Some(&mut rng),
+            &mut network_optimizer,
+            lr,
+        )?;
+        if !report.total.is_finite() {
+            return Err(OptimiseError::Diverged(step + 1));
+        }
+        let grads = workspace.gradients();
+        code_gradient[..complete_dim].copy_from_slice(&grads.complete_latents);
+        code_gradient[complete_dim..].copy_from_slice(&grads.break_latents);
+        code_optimizer.step(&mut codes, &code_gradient, lr);
+        if !progress(step + 1, config.steps, report.total) {
+            return Err(OptimiseError::Cancelled);
+        }
+    }
+    let break_ = codes.split_off(complete_dim);
+    let decoder = pair.to_decoder(&model.device(), None)?;
+    Ok((
+        decoder,
+        Latents {
+            complete: codes,
+            break_,
+        },
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::restore::fit::tests::code_difference;
     use crate::restore::fit::tests::{observed_sphere, quick_fit};
     use crate::restore::fit::{fit_latents, fractured_bce};
     use crate::train::test_support::trained_tiny;
@@ -207,6 +327,44 @@ mod tests {
         assert!(after < 0.9 * before, "BCE(F) {before} → {after}");
         assert_eq!(model.named_tensors(), before_weights);
         assert_ne!(adapted.named_tensors(), before_weights);
+    }
+
+    #[test]
+    fn both_kernels_train_the_same_networks() {
+        let (model, latents) = trained_tiny();
+        let observed = observed_sphere();
+        let run = |kernel| {
+            let config = TttConfig {
+                steps: 20,
+                kernel,
+                ..quick_ttt()
+            };
+            let mut losses = Vec::new();
+            let (decoder, codes) =
+                test_time_train(model, &latents[0], &observed, &config, &mut |_, _, loss| {
+                    losses.push(loss);
+                    true
+                })
+                .unwrap();
+            (decoder.named_tensors(), codes, losses)
+        };
+        let (burn_weights, burn_codes, burn_losses) = run(Kernel::Burn);
+        let (fused_weights, fused_codes, fused_losses) = run(Kernel::Fused);
+        for (a, b) in burn_losses.iter().zip(&fused_losses) {
+            assert!((a - b).abs() <= 1e-4 * a.abs().max(1.0), "loss {a} vs {b}");
+        }
+        let codes = code_difference(&burn_codes, &fused_codes);
+        assert!(codes < 1e-4, "codes differ by {codes}");
+        for (a, b) in burn_weights.iter().zip(&fused_weights) {
+            assert_eq!((&a.name, &a.shape), (&b.name, &b.shape));
+            let difference = a
+                .values
+                .iter()
+                .zip(&b.values)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f32::max);
+            assert!(difference < 1e-4, "{} differs by {difference}", a.name);
+        }
     }
 
     #[test]

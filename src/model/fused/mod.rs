@@ -32,6 +32,7 @@ mod tests;
 use burn::tensor::Device;
 use glam::Vec3;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 pub use adam::Adam;
@@ -58,6 +59,9 @@ pub enum FusedError {
     /// The batch does not fit the model (sizes, lengths, non-finite values).
     #[error("invalid batch: {0}")]
     InvalidBatch(String),
+    /// [`Kernel::Fused`] was asked for a model whose weights are not on the CPU device.
+    #[error("the fused kernel runs on the CPU (flex) device only")]
+    NotOnCpu,
     /// A gradient vector does not fit the parameters.
     #[error("gradient of length {got} for {expected} parameters")]
     GradientLength {
@@ -66,6 +70,57 @@ pub enum FusedError {
         /// The length given.
         got: usize,
     },
+}
+
+/// Which implementation runs the optimisation and evaluation of a model.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Kernel {
+    /// The fused kernel where it applies (a decoder pair on the CPU device), burn elsewhere
+    /// (a GPU device, a DeepSDF-style model without a break network).
+    #[default]
+    Auto,
+    /// burn's autodiff path on the model's device.
+    Burn,
+    /// The fused kernel; an error where it does not apply.
+    Fused,
+}
+
+impl std::str::FromStr for Kernel {
+    type Err = String;
+
+    /// `auto`, `burn` or `fused`.
+    fn from_str(name: &str) -> Result<Self, Self::Err> {
+        match name.to_ascii_lowercase().as_str() {
+            "auto" => Ok(Self::Auto),
+            "burn" => Ok(Self::Burn),
+            "fused" => Ok(Self::Fused),
+            _ => Err(format!("kernel must be auto, burn or fused, got {name:?}")),
+        }
+    }
+}
+
+impl Kernel {
+    /// The name [`std::str::FromStr`] reads.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Auto => "auto",
+            Self::Burn => "burn",
+            Self::Fused => "fused",
+        }
+    }
+
+    /// Whether `model` runs on the fused kernel with this choice.
+    pub fn runs_fused(self, model: &ShapeDecoder) -> Result<bool, FusedError> {
+        let on_cpu = model.device() == Device::flex();
+        let has_pair = model.break_.is_some();
+        match self {
+            Self::Auto => Ok(on_cpu && has_pair),
+            Self::Burn => Ok(false),
+            Self::Fused if !has_pair => Err(FusedError::NoBreakNetwork),
+            Self::Fused if !on_cpu => Err(FusedError::NotOnCpu),
+            Self::Fused => Ok(true),
+        }
+    }
 }
 
 /// Which gradients a backward pass computes.
