@@ -18,6 +18,12 @@
 //! draws by rejection, keeping explicit index lists only for rare sides, so memory stays at a
 //! fraction of the samples and a draw costs O(points drawn). Draws are with replacement, as in
 //! the reference's random-index sampling.
+//!
+//! Kernels: a decoder pair on the CPU trains on the fused kernel ([`crate::model::fused`]; host
+//! Adam states, the same update, draws and dropout masks as burn's, so both kernels follow the
+//! same run to rounding), everything else (a GPU device, the DeepSDF-style baseline without a
+//! break network, or `Kernel::Burn`) on burn's autodiff path. A checkpoint holds the optimizer
+//! states of the kernel that wrote it and resumes only on that kernel.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -41,6 +47,9 @@ use crate::model::decoder::{
 use crate::model::file::{
     LossSummary, ModelFileError, Reader, TrainingSummary, checked_body, crc32, read_tensor_table,
     write_tensor_table,
+};
+use crate::model::fused::{
+    Adam, Batch, FusedDecoderPair, FusedError, FusedWorkspace, Kernel, Objective,
 };
 use crate::model::loss::{SegmentLabels, code_regulariser_weight, scalar, training_loss};
 
@@ -108,6 +117,11 @@ pub struct TrainConfig {
     pub checkpoint_path: Option<PathBuf>,
     /// Call the validation hook every this many epochs and after the last (0: never).
     pub validate_every: usize,
+    /// Which implementation runs the steps ([`Kernel::Auto`]: the fused CPU kernel for a
+    /// decoder pair on the CPU, burn otherwise). A checkpoint resumes on the kernel that wrote
+    /// it, whose optimizer states it holds.
+    #[serde(default)]
+    pub kernel: Kernel,
 }
 
 impl Default for TrainConfig {
@@ -125,6 +139,7 @@ impl Default for TrainConfig {
             checkpoint_every: 0,
             checkpoint_path: None,
             validate_every: 0,
+            kernel: Kernel::Auto,
         }
     }
 }
@@ -257,10 +272,7 @@ fn adam() -> ModuleOptimizer {
 
 /// Everything a run carries from step to step (and into a checkpoint).
 struct TrainState {
-    decoder: ShapeDecoder,
-    codes: LatentCodes,
-    network_optimizer: ModuleOptimizer,
-    code_optimizer: ModuleOptimizer,
+    engine: Engine,
     /// Epochs completed.
     epochs_done: usize,
     best: Option<Best>,
@@ -273,13 +285,332 @@ struct Best {
     decoder: ShapeDecoder,
 }
 
+/// The networks, codes and optimizers of a run, on the kernel that steps them.
+enum Engine {
+    Burn(Box<BurnEngine>),
+    Fused(Box<FusedEngine>),
+}
+
+/// burn's autodiff path: the networks and code tables on the autodiff device.
+struct BurnEngine {
+    decoder: ShapeDecoder,
+    codes: LatentCodes,
+    network_optimizer: ModuleOptimizer,
+    code_optimizer: ModuleOptimizer,
+}
+
+/// The fused kernel: flat host networks and code tables, host Adam states (the update of
+/// burn's, step for step).
+struct FusedEngine {
+    pair: FusedDecoderPair,
+    workspace: FusedWorkspace,
+    rows: usize,
+    /// Both code tables, z_C rows (`rows × zc`) then z_B rows, as one Adam group.
+    codes: Vec<f32>,
+    code_gradient: Vec<f32>,
+    network_optimizer: Adam,
+    code_optimizer: Adam,
+    /// The burn parameter ids of the run's networks and tables, kept for checkpoints.
+    decoder_ids: Vec<u64>,
+    code_ids: [u64; 2],
+    plain: Device,
+}
+
+/// Which kernel's optimizer states a checkpoint holds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum OptimizerKind {
+    /// burn's burnpack records keyed by the parameter ids.
+    #[default]
+    Burn,
+    /// [`Adam::to_bytes`] of the networks and of both code tables.
+    Fused,
+}
+
+/// What one step reports: total, C, B, F, R and the weighted code term.
+type StepTerms = [f32; 6];
+
+impl Engine {
+    /// The engine for `decoder` and `codes` (autodiff device) under `kernel`; `optimizers`
+    /// are a checkpoint's records, `None` for fresh ones.
+    fn new(
+        decoder: ShapeDecoder,
+        codes: LatentCodes,
+        kernel: Kernel,
+        optimizers: Option<(OptimizerKind, Vec<u8>, Vec<u8>)>,
+    ) -> Result<Self, TrainError> {
+        let fused = kernel.runs_fused(&decoder).map_err(fused_error)?;
+        let checkpoint_error = |m: String| TrainError::Checkpoint(ModelFileError::Incompatible(m));
+        match (fused, optimizers) {
+            (false, None) => Ok(Self::Burn(Box::new(BurnEngine {
+                decoder,
+                codes,
+                network_optimizer: adam(),
+                code_optimizer: adam(),
+            }))),
+            (false, Some((OptimizerKind::Burn, network, code))) => {
+                let load = |bytes: Vec<u8>| {
+                    adam()
+                        .from_bytes(Bytes::from_bytes_vec(bytes))
+                        .map_err(|e| {
+                            TrainError::Checkpoint(ModelFileError::Format(format!("{e:?}")))
+                        })
+                };
+                Ok(Self::Burn(Box::new(BurnEngine {
+                    decoder,
+                    codes,
+                    network_optimizer: load(network)?,
+                    code_optimizer: load(code)?,
+                })))
+            }
+            (true, optimizers) => {
+                let pair = FusedDecoderPair::from_decoder(&decoder).map_err(fused_error)?;
+                let rows = codes.rows();
+                let latents = codes.to_latents();
+                let codes_flat: Vec<f32> = latents
+                    .iter()
+                    .flat_map(|l| l.complete.iter().copied())
+                    .chain(latents.iter().flat_map(|l| l.break_.iter().copied()))
+                    .collect();
+                let (network_optimizer, code_optimizer) = match optimizers {
+                    None => (Adam::new(ADAM_EPSILON), Adam::new(ADAM_EPSILON)),
+                    Some((OptimizerKind::Fused, network, code)) => (
+                        Adam::from_bytes(&network, pair.parameter_count())
+                            .map_err(checkpoint_error)?,
+                        Adam::from_bytes(&code, codes_flat.len()).map_err(checkpoint_error)?,
+                    ),
+                    Some((OptimizerKind::Burn, ..)) => {
+                        return Err(checkpoint_error(
+                            "the checkpoint holds burn optimizer states: resume with the burn \
+                             kernel (--kernel burn)"
+                                .into(),
+                        ));
+                    }
+                };
+                Ok(Self::Fused(Box::new(FusedEngine {
+                    workspace: FusedWorkspace::new(0),
+                    rows,
+                    code_gradient: vec![0.0; codes_flat.len()],
+                    codes: codes_flat,
+                    network_optimizer,
+                    code_optimizer,
+                    decoder_ids: decoder.param_ids(),
+                    code_ids: codes.param_ids(),
+                    plain: decoder.device().without_autodiff(),
+                    pair,
+                })))
+            }
+            (false, Some((OptimizerKind::Fused, ..))) => Err(checkpoint_error(
+                "the checkpoint holds fused-kernel optimizer states: resume on the CPU with the \
+                 fused kernel (--kernel auto)"
+                    .into(),
+            )),
+        }
+    }
+
+    fn config(&self) -> ShapeDecoderConfig {
+        match self {
+            Self::Burn(engine) => engine.decoder.config(),
+            Self::Fused(engine) => engine.pair.config().clone(),
+        }
+    }
+
+    /// One step on the shapes `batch` with their drawn points.
+    fn step(
+        &mut self,
+        batch: &[usize],
+        drawn: DrawnBatch,
+        segment: usize,
+        rates: [f64; 2],
+        code_weight: f32,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<StepTerms, TrainError> {
+        match self {
+            Self::Burn(engine) => engine.step(batch, drawn, segment, rates, code_weight, rng),
+            Self::Fused(engine) => engine.step(batch, drawn, segment, rates, code_weight, rng),
+        }
+    }
+
+    /// The current networks on the plain device, dropout off.
+    fn snapshot(&self) -> Result<ShapeDecoder, TrainError> {
+        match self {
+            Self::Burn(engine) => Ok(engine.decoder.valid()),
+            Self::Fused(engine) => engine
+                .pair
+                .to_decoder(&engine.plain, None)
+                .map_err(fused_error),
+        }
+    }
+
+    /// The codes of every training shape.
+    fn latents(&self) -> Vec<Latents> {
+        match self {
+            Self::Burn(engine) => engine.codes.to_latents(),
+            Self::Fused(engine) => {
+                let config = engine.pair.config();
+                let (zc, zb) = (config.complete.latent_dim, config.break_latent_dim());
+                let (complete, break_) = engine.codes.split_at(engine.rows * zc);
+                (0..engine.rows)
+                    .map(|row| Latents {
+                        complete: complete[row * zc..(row + 1) * zc].to_vec(),
+                        break_: break_[row * zb..(row + 1) * zb].to_vec(),
+                    })
+                    .collect()
+            }
+        }
+    }
+}
+
+fn fused_error(error: FusedError) -> TrainError {
+    match error {
+        FusedError::Decoder(error) => TrainError::Model(error),
+        other => TrainError::InvalidConfig(other.to_string()),
+    }
+}
+
+impl BurnEngine {
+    fn step(
+        &mut self,
+        batch: &[usize],
+        drawn: DrawnBatch,
+        segment: usize,
+        [network_lr, code_lr]: [f64; 2],
+        code_weight: f32,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<StepTerms, TrainError> {
+        let plain = self.decoder.device().without_autodiff();
+        let points = drawn.xyz.len() / 3 / batch.len();
+        let xyz =
+            Tensor::<3>::from_data(TensorData::new(drawn.xyz, [batch.len(), points, 3]), &plain);
+        let labels = drawn.labels.into_tensors(batch.len(), segment, &plain);
+        let (zc, zb) = self.codes.select(batch);
+        let logits = self.decoder.forward_train(zc.clone(), zb.clone(), xyz, rng);
+        let loss = training_loss(&logits, &labels, zc, zb, code_weight);
+        let terms = [
+            scalar(&loss.total),
+            scalar(&loss.complete),
+            scalar(&loss.break_),
+            scalar(&loss.fractured),
+            scalar(&loss.restoration),
+            scalar(&loss.code),
+        ];
+        if !terms[0].is_finite() {
+            return Ok(terms);
+        }
+        let mut grads = loss.total.backward();
+        let network_grads = GradientsParams::from_module(&mut grads, &self.decoder);
+        let code_grads = GradientsParams::from_module(&mut grads, &self.codes);
+        // The optimizers take the modules by value: swap them out for the update.
+        let decoder = self.decoder.clone();
+        self.decoder = self
+            .network_optimizer
+            .step(network_lr, decoder, network_grads);
+        let codes = self.codes.clone();
+        self.codes = self
+            .code_optimizer
+            .step(code_lr, codes, code_grads)
+            .clamp_norms(CODE_MAX_NORM);
+        Ok(terms)
+    }
+}
+
+impl FusedEngine {
+    fn step(
+        &mut self,
+        batch: &[usize],
+        drawn: DrawnBatch,
+        segment: usize,
+        [network_lr, code_lr]: [f64; 2],
+        code_weight: f32,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<StepTerms, TrainError> {
+        let config = self.pair.config();
+        let (zc, zb) = (config.complete.latent_dim, config.break_latent_dim());
+        let break_offset = self.rows * zc;
+        let mut complete_latents = Vec::with_capacity(batch.len() * zc);
+        let mut break_latents = Vec::with_capacity(batch.len() * zb);
+        for &row in batch {
+            complete_latents.extend_from_slice(&self.codes[row * zc..(row + 1) * zc]);
+            let start = break_offset + row * zb;
+            break_latents.extend_from_slice(&self.codes[start..start + zb]);
+        }
+        let [complete, fractured, restoration, break_] = &drawn.labels.targets;
+        let objective = Objective::Train {
+            segment,
+            complete,
+            fractured,
+            restoration,
+            break_,
+            code_weight,
+        };
+        let points = drawn.xyz.len() / 3 / batch.len();
+        let fused_batch = Batch {
+            shapes: batch.len(),
+            points_per_shape: points,
+            xyz: &drawn.xyz,
+            complete_latents: &complete_latents,
+            break_latents: &break_latents,
+        };
+        let report = self
+            .pair
+            .train_step(
+                &mut self.workspace,
+                &fused_batch,
+                &objective,
+                Some(rng),
+                &mut self.network_optimizer,
+                network_lr,
+            )
+            .map_err(fused_error)?;
+        let terms = [
+            report.total,
+            report.complete,
+            report.break_,
+            report.fractured,
+            report.restoration,
+            report.code,
+        ];
+        if !report.total.is_finite() {
+            return Ok(terms);
+        }
+        // Rows outside the batch get a zero gradient, as burn's embedding backward gives them.
+        let grads = self.workspace.gradients();
+        self.code_gradient.fill(0.0);
+        for (k, &row) in batch.iter().enumerate() {
+            self.code_gradient[row * zc..(row + 1) * zc]
+                .copy_from_slice(&grads.complete_latents[k * zc..(k + 1) * zc]);
+            let start = break_offset + row * zb;
+            self.code_gradient[start..start + zb]
+                .copy_from_slice(&grads.break_latents[k * zb..(k + 1) * zb]);
+        }
+        self.code_optimizer
+            .step(&mut self.codes, &self.code_gradient, code_lr);
+        let (complete_rows, break_rows) = self.codes.split_at_mut(break_offset);
+        clamp_row_norms(complete_rows, zc, CODE_MAX_NORM);
+        clamp_row_norms(break_rows, zb, CODE_MAX_NORM);
+        Ok(terms)
+    }
+}
+
+/// [`LatentCodes::clamp_norms`] on a host table of rows of `dim` values.
+fn clamp_row_norms(table: &mut [f32], dim: usize, max_norm: f32) {
+    if dim == 0 {
+        return;
+    }
+    for row in table.chunks_exact_mut(dim) {
+        let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt();
+        let scale = max_norm / norm.max(max_norm);
+        row.iter_mut().for_each(|v| *v *= scale);
+    }
+}
+
 impl TrainState {
     fn fresh(
         model: &ShapeDecoderConfig,
         shape_count: usize,
         config: &TrainConfig,
         device: &Device,
-    ) -> Result<Self, TrainError> {
+    ) -> Result<TrainState, TrainError> {
         let train_device = device.clone().autodiff();
         let mut rng = stream_rng(config.seed, u64::MAX);
         let decoder = model.init(&train_device, &mut rng)?;
@@ -305,10 +636,7 @@ impl TrainState {
         )
         .clamp_norms(CODE_MAX_NORM);
         Ok(Self {
-            decoder,
-            codes,
-            network_optimizer: adam(),
-            code_optimizer: adam(),
+            engine: Engine::new(decoder, codes, config.kernel, None)?,
             epochs_done: 0,
             best: None,
             last_losses: LossSummary::default(),
@@ -335,11 +663,9 @@ fn run(
     mut hooks: TrainHooks,
 ) -> Result<TrainOutcome, TrainError> {
     let started = Instant::now();
-    let model = state.decoder.config();
+    let model = state.engine.config();
     let with_break = model.break_.is_some();
-    let plain = state.decoder.device().without_autodiff();
     let segment = config.points_per_shape / 4;
-    let points = if with_break { 4 * segment } else { segment };
     let steps_per_epoch = shapes.len().div_ceil(config.shapes_per_batch);
     let mut cancelled = false;
 
@@ -348,6 +674,7 @@ fn run(
         let mut order: Vec<usize> = (0..shapes.len()).collect();
         shuffle(&mut order, &mut rng);
         let lr = config.lr_factor(epoch);
+        let rates = [config.network_lr * lr, config.code_lr * lr];
         let code_weight = code_regulariser_weight(epoch);
         let mut sums = [0.0f64; 6];
         let mut steps = 0usize;
@@ -357,24 +684,9 @@ fn run(
                 break 'epochs;
             }
             let drawn = draw_batch(samplers, batch, segment, with_break, &mut rng);
-            let xyz = Tensor::<3>::from_data(
-                TensorData::new(drawn.xyz, [batch.len(), points, 3]),
-                &plain,
-            );
-            let labels = drawn.labels.into_tensors(batch.len(), segment, &plain);
-            let (zc, zb) = state.codes.select(batch);
-            let logits = state
-                .decoder
-                .forward_train(zc.clone(), zb.clone(), xyz, &mut rng);
-            let loss = training_loss(&logits, &labels, zc, zb, code_weight);
-            let terms = [
-                scalar(&loss.total),
-                scalar(&loss.complete),
-                scalar(&loss.break_),
-                scalar(&loss.fractured),
-                scalar(&loss.restoration),
-                scalar(&loss.code),
-            ];
+            let terms = state
+                .engine
+                .step(batch, drawn, segment, rates, code_weight, &mut rng)?;
             if !terms[0].is_finite() {
                 return Err(TrainError::Diverged {
                     epoch,
@@ -382,17 +694,6 @@ fn run(
                     loss: terms[0],
                 });
             }
-            let mut grads = loss.total.backward();
-            let network_grads = GradientsParams::from_module(&mut grads, &state.decoder);
-            let code_grads = GradientsParams::from_module(&mut grads, &state.codes);
-            state.decoder =
-                state
-                    .network_optimizer
-                    .step(config.network_lr * lr, state.decoder, network_grads);
-            state.codes = state
-                .code_optimizer
-                .step(config.code_lr * lr, state.codes, code_grads)
-                .clamp_norms(CODE_MAX_NORM);
             for (sum, term) in sums.iter_mut().zip(terms) {
                 *sum += f64::from(term);
             }
@@ -420,7 +721,7 @@ fn run(
         let validation_due = config.validate_every > 0
             && (epoch % config.validate_every == 0 || epoch == config.epochs);
         if validation_due && let Some(validate) = hooks.validate.as_mut() {
-            let snapshot = state.decoder.valid();
+            let snapshot = state.engine.snapshot()?;
             let score = validate(&snapshot, epoch);
             let better = state.best.as_ref().is_none_or(|best| score < best.score);
             if score.is_finite() && better {
@@ -439,10 +740,10 @@ fn run(
         }
     }
 
-    let latents = state.codes.to_latents();
+    let latents = state.engine.latents();
     let (decoder, kept_epoch, validation_cd) = match state.best {
         Some(best) => (best.decoder, best.epoch, Some(best.score)),
-        None => (state.decoder.valid(), state.epochs_done, None),
+        None => (state.engine.snapshot()?, state.epochs_done, None),
     };
     Ok(TrainOutcome {
         decoder,
@@ -661,6 +962,9 @@ struct CheckpointHeader {
     best_score: Option<f64>,
     best_epoch: usize,
     last_losses: LossSummary,
+    /// Absent in checkpoints written before the fused kernel trained: those hold burn's.
+    #[serde(default)]
+    optimizer: OptimizerKind,
 }
 
 /// A resumable training state on disk: the networks, the codes, both Adam states (burn's
@@ -684,23 +988,44 @@ impl Checkpoint {
                 .map(|bytes| bytes.to_vec())
                 .map_err(|e| TrainError::Checkpoint(ModelFileError::Format(format!("{e:?}"))))
         };
+        let (decoder, decoder_ids, code_ids, optimizer, network_optimizer, code_optimizer) =
+            match &state.engine {
+                Engine::Burn(engine) => (
+                    engine.decoder.named_tensors(),
+                    engine.decoder.param_ids(),
+                    engine.codes.param_ids(),
+                    OptimizerKind::Burn,
+                    record(&engine.network_optimizer)?,
+                    record(&engine.code_optimizer)?,
+                ),
+                Engine::Fused(engine) => (
+                    engine.pair.named_tensors(),
+                    engine.decoder_ids.clone(),
+                    engine.code_ids,
+                    OptimizerKind::Fused,
+                    engine.network_optimizer.to_bytes(),
+                    engine.code_optimizer.to_bytes(),
+                ),
+            };
+        let codes = state.engine.latents();
         Ok(Self {
             header: CheckpointHeader {
-                model: state.decoder.config(),
+                model: state.engine.config(),
                 epochs_done: state.epochs_done,
-                shapes: state.codes.rows(),
+                shapes: codes.len(),
                 seed: config.seed,
-                decoder_ids: state.decoder.param_ids(),
-                code_ids: state.codes.param_ids(),
+                decoder_ids,
+                code_ids,
                 best_score: state.best.as_ref().map(|b| b.score),
                 best_epoch: state.best.as_ref().map_or(0, |b| b.epoch),
                 last_losses: state.last_losses,
+                optimizer,
             },
-            decoder: state.decoder.named_tensors(),
-            codes: state.codes.to_latents(),
+            decoder,
+            codes,
             best: state.best.as_ref().map(|b| b.decoder.named_tensors()),
-            network_optimizer: record(&state.network_optimizer)?,
-            code_optimizer: record(&state.code_optimizer)?,
+            network_optimizer,
+            code_optimizer,
         })
     }
 
@@ -833,16 +1158,17 @@ impl Checkpoint {
             }),
             None => None,
         };
-        let load = |bytes: Vec<u8>| {
-            adam()
-                .from_bytes(Bytes::from_bytes_vec(bytes))
-                .map_err(|e| TrainError::Checkpoint(ModelFileError::Format(format!("{e:?}"))))
-        };
         Ok(TrainState {
-            decoder,
-            codes,
-            network_optimizer: load(self.network_optimizer)?,
-            code_optimizer: load(self.code_optimizer)?,
+            engine: Engine::new(
+                decoder,
+                codes,
+                config.kernel,
+                Some((
+                    header.optimizer,
+                    self.network_optimizer,
+                    self.code_optimizer,
+                )),
+            )?,
             epochs_done: header.epochs_done,
             best,
             last_losses: header.last_losses,
@@ -1205,6 +1531,95 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn both_kernels_train_alike_and_checkpoints_keep_their_kernel() {
+        let shapes = sphere_shapes();
+        let model = ShapeDecoderConfig::tiny();
+        let device = Device::flex();
+        let path =
+            std::env::temp_dir().join(format!("shapemend-kernels-{}.ckpt", std::process::id()));
+        let run = |kernel| {
+            let config = TrainConfig {
+                kernel,
+                checkpoint_every: 3,
+                checkpoint_path: Some(path.clone()),
+                ..tiny_config(3)
+            };
+            let outcome = train(&shapes, &model, &config, &device, TrainHooks::default()).unwrap();
+            (outcome, config)
+        };
+        let (burn, burn_config) = run(Kernel::Burn);
+        let refused = resume(
+            &path,
+            &shapes,
+            &TrainConfig {
+                kernel: Kernel::Fused,
+                ..burn_config.clone()
+            },
+            &device,
+            TrainHooks::default(),
+        );
+        assert!(
+            matches!(&refused, Err(TrainError::Checkpoint(ModelFileError::Incompatible(m))) if m.contains("burn")),
+            "{:?}",
+            refused.err()
+        );
+        let (fused, fused_config) = run(Kernel::Fused);
+        let refused = resume(
+            &path,
+            &shapes,
+            &TrainConfig {
+                kernel: Kernel::Burn,
+                ..fused_config
+            },
+            &device,
+            TrainHooks::default(),
+        );
+        std::fs::remove_file(&path).unwrap();
+        assert!(refused.is_err());
+        let relative = |a: f32, b: f32| (a - b).abs() / a.abs().max(1.0);
+        let losses = [
+            burn.summary.final_losses.total,
+            fused.summary.final_losses.total,
+        ];
+        assert!(
+            relative(losses[0], losses[1]) < 1e-3,
+            "final losses {losses:?}"
+        );
+        for (a, b) in burn
+            .decoder
+            .named_tensors()
+            .iter()
+            .zip(&fused.decoder.named_tensors())
+        {
+            let difference = a
+                .values
+                .iter()
+                .zip(&b.values)
+                .map(|(&x, &y)| relative(x, y))
+                .fold(0.0, f32::max);
+            assert!(difference < 1e-3, "{} differs by {difference}", a.name);
+        }
+        for (a, b) in burn.latents.iter().zip(&fused.latents) {
+            for (x, y) in a
+                .complete
+                .iter()
+                .chain(&a.break_)
+                .zip(b.complete.iter().chain(&b.break_))
+            {
+                assert!(relative(*x, *y) < 1e-3, "code {x} vs {y}");
+            }
+        }
+    }
+
+    #[test]
+    fn host_code_clamping_matches_the_table_clamp() {
+        let mut table = vec![3.0f32, 4.0, 0.3, 0.4];
+        clamp_row_norms(&mut table, 2, 1.0);
+        assert!((table[0] - 0.6).abs() < 1e-6 && (table[1] - 0.8).abs() < 1e-6);
+        assert_eq!(&table[2..], &[0.3, 0.4]);
     }
 
     #[test]

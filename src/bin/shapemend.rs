@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
+use burn::prelude::Device;
 use shapemend::bench::{self, DecoderBenchOptions, bench_decoder};
 use shapemend::data::dataset::{TrainingShape, VALIDATION_SEED_OFFSET, make_training_shape};
 use shapemend::data::fracture::{FractureConfig, fracture_mesh};
@@ -18,6 +19,7 @@ use shapemend::geometry::io::{MeshFormat, read_mesh, write_mesh};
 use shapemend::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, chamfer};
 use shapemend::geometry::transform::UpAxis;
 use shapemend::model::decoder::{PRESET_NAMES, Part, ShapeDecoder, ShapeDecoderConfig};
+use shapemend::model::device::device_by_name;
 use shapemend::model::file::ModelFile;
 use shapemend::model::fused::Kernel;
 use shapemend::restore::job::{Progress, RestoreJob, RestoreOptions, Stage};
@@ -216,6 +218,13 @@ enum Command {
         /// Worker threads (0: all cores).
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// Compute device: cpu, or cuda[:N] in a build with the `cuda` feature.
+        #[arg(long, default_value = "cpu", value_parser = device_by_name)]
+        device: Device,
+        /// Implementation of the training steps: auto (the fused CPU kernel for a decoder pair
+        /// on the CPU), burn or fused. `--resume` needs the kernel that wrote the checkpoint.
+        #[arg(long, default_value = "auto")]
+        kernel: Kernel,
         /// Output model file (.smm).
         #[arg(long)]
         out: PathBuf,
@@ -268,6 +277,9 @@ enum Command {
         /// burn or fused.
         #[arg(long, default_value = "auto")]
         kernel: Kernel,
+        /// Compute device: cpu, or cuda[:N] in a build with the `cuda` feature.
+        #[arg(long, default_value = "cpu", value_parser = device_by_name)]
+        device: Device,
     },
     /// Evaluate restoration methods on procedural test shapes (never trained on): Markdown
     /// tables, a CSV row per object and method, and cumulative error curves (PNG).
@@ -450,6 +462,8 @@ fn run(command: Command) -> CliResult {
             network_lr,
             code_lr,
             threads,
+            device,
+            kernel,
             out,
         } => {
             let data = TrainData {
@@ -480,11 +494,12 @@ fn run(command: Command) -> CliResult {
                     0
                 },
                 checkpoint_path: checkpoint,
+                kernel,
             };
             if resume && config.checkpoint_path.is_none() {
                 return Err("--resume needs --checkpoint".into());
             }
-            train(&data, &preset, no_break, &config, resume, &out)
+            train(&data, &preset, no_break, &config, resume, &device, &out)
         }
         Command::Restore {
             model,
@@ -502,6 +517,7 @@ fn run(command: Command) -> CliResult {
             threads,
             ttt_learning_rate,
             kernel,
+            device,
         } => {
             let defaults = if reference {
                 RestoreOptions::reference()
@@ -524,7 +540,14 @@ fn run(command: Command) -> CliResult {
                 kernel,
                 ..defaults
             };
-            restore(&model, &fractured, &output, complete.as_deref(), options)
+            restore(
+                &model,
+                &fractured,
+                &output,
+                complete.as_deref(),
+                options,
+                &device,
+            )
         }
         Command::Eval {
             classes,
@@ -895,6 +918,7 @@ fn train(
     no_break: bool,
     config: &TrainConfig,
     resume: bool,
+    device: &Device,
     out: &Path,
 ) -> CliResult {
     let architecture = preset_by_name(preset)?;
@@ -950,10 +974,9 @@ fn train(
         cancel: None,
         validate: (!validation.is_empty()).then_some(&mut validate as _),
     };
-    let device = burn::prelude::Device::flex();
     let outcome = match (&config.checkpoint_path, resume) {
-        (Some(path), true) => shapemend::train::resume(path, &sets, config, &device, hooks)?,
-        _ => shapemend::train::train(&sets, &architecture, config, &device, hooks)?,
+        (Some(path), true) => shapemend::train::resume(path, &sets, config, device, hooks)?,
+        _ => shapemend::train::train(&sets, &architecture, config, device, hooks)?,
     };
     bar.finish();
     let summary = outcome.summary.clone();
@@ -1026,9 +1049,10 @@ fn restore(
     output: &Path,
     complete: Option<&Path>,
     options: RestoreOptions,
+    device: &Device,
 ) -> CliResult {
     let start = Instant::now();
-    let model = ModelFile::load(model_path, &burn::prelude::Device::flex())?;
+    let model = ModelFile::load(model_path, device)?;
     let fractured = read_mesh(fractured_path)?;
     let mut job = RestoreJob::new(model.decoder(), options);
     job.set_fractured_mesh(&fractured)?;

@@ -2,6 +2,7 @@
 //! self-describing model file.
 
 pub mod decoder;
+pub mod device;
 pub mod file;
 pub mod fused;
 pub mod loss;

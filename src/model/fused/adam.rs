@@ -33,6 +33,63 @@ impl Adam {
         }
     }
 
+    /// The state as bytes for a checkpoint: β₁, β₂, ε (f32), the step count (u64), the moment
+    /// length (u64), then both moment vectors (f32), all little-endian.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(28 + 8 * self.moment_1.len());
+        for value in [self.beta_1, self.beta_2, self.epsilon] {
+            out.extend_from_slice(&value.to_le_bytes());
+        }
+        out.extend_from_slice(&(self.time as u64).to_le_bytes());
+        out.extend_from_slice(&(self.moment_1.len() as u64).to_le_bytes());
+        for value in self.moment_1.iter().chain(&self.moment_2) {
+            out.extend_from_slice(&value.to_le_bytes());
+        }
+        out
+    }
+
+    /// The state written by [`Adam::to_bytes`], checked against `expected_len` parameters
+    /// (a state that has not stepped yet has empty moments).
+    pub fn from_bytes(bytes: &[u8], expected_len: usize) -> Result<Self, String> {
+        let header = 28;
+        if bytes.len() < header {
+            return Err("optimizer state is truncated".into());
+        }
+        let f32_at = |i: usize| f32::from_le_bytes(bytes[i..i + 4].try_into().unwrap_or([0; 4]));
+        let u64_at = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().unwrap_or([0; 8]));
+        let (beta_1, beta_2, epsilon) = (f32_at(0), f32_at(4), f32_at(8));
+        let time = usize::try_from(u64_at(12)).map_err(|_| "bad step count".to_string())?;
+        let len = usize::try_from(u64_at(20)).map_err(|_| "bad moment length".to_string())?;
+        if len != 0 && len != expected_len {
+            return Err(format!(
+                "optimizer state for {len} parameters, the model has {expected_len}"
+            ));
+        }
+        if bytes.len() != header + 8 * len {
+            return Err("optimizer state has the wrong length".into());
+        }
+        let values: Vec<f32> = bytes[header..]
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        if !values
+            .iter()
+            .chain([&beta_1, &beta_2, &epsilon])
+            .all(|v| v.is_finite())
+        {
+            return Err("optimizer state has a non-finite value".into());
+        }
+        let (moment_1, moment_2) = values.split_at(len);
+        Ok(Self {
+            beta_1,
+            beta_2,
+            epsilon,
+            time,
+            moment_1: moment_1.to_vec(),
+            moment_2: moment_2.to_vec(),
+        })
+    }
+
     /// One update of `params` by `grads` (same lengths, checked by the caller) at rate `lr`.
     pub fn step(&mut self, params: &mut [f32], grads: &[f32], lr: f64) {
         debug_assert_eq!(params.len(), grads.len());
@@ -67,5 +124,25 @@ impl Adam {
             }
             *p -= (*m * combined / (v.sqrt() + epsilon)) * lr;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn state_round_trips_through_bytes_and_damage_is_refused() {
+        let mut adam = Adam::new(1e-8);
+        let mut params = vec![0.5f32, -1.0, 2.0];
+        adam.step(&mut params, &[0.1, -0.2, 0.3], 1e-3);
+        adam.step(&mut params, &[0.2, 0.1, -0.3], 1e-3);
+        let bytes = adam.to_bytes();
+        assert_eq!(Adam::from_bytes(&bytes, 3).unwrap(), adam);
+        assert!(Adam::from_bytes(&bytes, 4).is_err());
+        assert!(Adam::from_bytes(&bytes[..bytes.len() - 1], 3).is_err());
+        assert!(Adam::from_bytes(&bytes[..10], 3).is_err());
+        let fresh = Adam::new(1e-8);
+        assert_eq!(Adam::from_bytes(&fresh.to_bytes(), 3).unwrap(), fresh);
     }
 }
