@@ -49,7 +49,8 @@ impl RestoreVariant {
         }
     }
 
-    /// The reference iteration counts, points and grid on the fused kernel.
+    /// The reference settings on the fused kernel: iteration counts, points, grid and the
+    /// reference's test-time training rates (peak 5e-3).
     pub fn reference() -> Self {
         Self {
             label: "reference, fused".into(),
@@ -60,18 +61,41 @@ impl RestoreVariant {
         }
     }
 
-    /// The variants of `shapemend bench restore`: fast with and without TTT on the fused
-    /// kernel, fast on burn (the peer), and the reference settings when `reference` is set.
-    pub fn standard(reference: bool) -> Vec<Self> {
-        let mut variants = vec![
-            Self::fast(Kernel::Fused, true),
-            Self::fast(Kernel::Fused, false),
-            Self::fast(Kernel::Burn, true),
-        ];
-        if reference {
-            variants.push(Self::reference());
+    /// The reference iteration counts, points and grid with the interactive settings' TTT
+    /// rate (the reference's 5e-3 was chosen for the 3.2M-parameter paper networks).
+    pub fn reference_counts() -> Self {
+        Self {
+            label: "reference counts, fast TTT rate, fused".into(),
+            options: RestoreOptions {
+                kernel: Kernel::Fused,
+                ttt_learning_rate: RestoreOptions::default().ttt_learning_rate,
+                ..RestoreOptions::reference()
+            },
         }
-        variants
+    }
+
+    /// Names accepted by [`RestoreVariant::by_name`].
+    pub const NAMES: [&'static str; 5] = [
+        "fast",
+        "fast-no-ttt",
+        "fast-burn",
+        "reference",
+        "reference-counts",
+    ];
+
+    /// The variant called `name` (one of [`RestoreVariant::NAMES`]).
+    pub fn by_name(name: &str) -> Result<Self, String> {
+        match name {
+            "fast" => Ok(Self::fast(Kernel::Fused, true)),
+            "fast-no-ttt" => Ok(Self::fast(Kernel::Fused, false)),
+            "fast-burn" => Ok(Self::fast(Kernel::Burn, true)),
+            "reference" => Ok(Self::reference()),
+            "reference-counts" => Ok(Self::reference_counts()),
+            _ => Err(format!(
+                "unknown restore variant {name:?}: use {}",
+                Self::NAMES.join(", ")
+            )),
+        }
     }
 }
 
@@ -220,6 +244,23 @@ mod tests {
         assert!(
             after >= before + (200 << 20),
             "peak {before} → {after} after touching 256 MiB"
+        );
+    }
+
+    #[test]
+    fn variants_by_name() {
+        for name in RestoreVariant::NAMES {
+            assert!(RestoreVariant::by_name(name).is_ok(), "{name}");
+        }
+        assert!(RestoreVariant::by_name("slow").is_err());
+        let counts = RestoreVariant::by_name("reference-counts").unwrap().options;
+        assert_eq!(
+            counts.infer_iterations,
+            RestoreOptions::reference().infer_iterations
+        );
+        assert_eq!(
+            counts.ttt_learning_rate,
+            RestoreOptions::default().ttt_learning_rate
         );
     }
 

@@ -67,9 +67,15 @@ enum BenchCommand {
         /// Example directory with fractured.stl and restoration.stl (the ground truth).
         #[arg(long, default_value = "examples/mug")]
         example: PathBuf,
-        /// Also run the reference settings (about 10 minutes on two cores).
-        #[arg(long)]
-        reference: bool,
+        /// Settings to run, comma-separated: fast, fast-no-ttt, fast-burn, reference (the
+        /// reference counts and rates, about 25 minutes on two cores), reference-counts (the
+        /// reference counts with the fast TTT rate, as long).
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "fast,fast-no-ttt,fast-burn"
+        )]
+        variants: Vec<String>,
         /// Print JSON instead of a Markdown table.
         #[arg(long)]
         json: bool,
@@ -87,7 +93,7 @@ enum BenchCommand {
         /// burn and torch runs of 3.2M parameters short).
         #[arg(long, default_value_t = 4096)]
         paper_points: usize,
-        /// Skip the reference-settings restore.
+        /// Skip the two reference-count restores (about 50 minutes of the run).
         #[arg(long)]
         no_reference: bool,
         /// Print JSON instead of Markdown.
@@ -218,7 +224,7 @@ enum Command {
         /// Worker threads (0: all cores).
         #[arg(long, default_value_t = 0)]
         threads: usize,
-        /// Compute device: cpu, or cuda[:N] in a build with the `cuda` feature.
+        /// Compute device: cpu, or gpu / gpu:N in a build with the `wgpu` feature.
         #[arg(long, default_value = "cpu", value_parser = device_by_name)]
         device: Device,
         /// Implementation of the training steps: auto (the fused CPU kernel for a decoder pair
@@ -277,7 +283,7 @@ enum Command {
         /// burn or fused.
         #[arg(long, default_value = "auto")]
         kernel: Kernel,
-        /// Compute device: cpu, or cuda[:N] in a build with the `cuda` feature.
+        /// Compute device: cpu, or gpu / gpu:N in a build with the `wgpu` feature.
         #[arg(long, default_value = "cpu", value_parser = device_by_name)]
         device: Device,
     },
@@ -643,11 +649,11 @@ fn run(command: Command) -> CliResult {
                 BenchCommand::Restore {
                     model,
                     example,
-                    reference,
+                    variants,
                     json,
                 },
         } => {
-            let runs = bench_restores(&model, &example, reference)?;
+            let runs = bench_restores(&model, &example, &variants)?;
             if json {
                 println!("{}", serde_json::to_string(&runs)?);
             } else {
@@ -666,6 +672,14 @@ fn run(command: Command) -> CliResult {
                 },
         } => {
             let machine = bench::machine_description();
+            let mut variants = vec!["fast", "fast-no-ttt", "fast-burn"];
+            if !no_reference {
+                variants.extend(["reference", "reference-counts"]);
+            }
+            let variants: Vec<String> = variants.into_iter().map(String::from).collect();
+            // Restores first: their peak-RSS figures then do not include the paper preset's
+            // benchmark buffers.
+            let restores = bench_restores(&model, &example, &variants)?;
             let mut decoders = Vec::new();
             for (preset, points) in [("cpu", 16_384), ("paper", paper_points)] {
                 eprintln!("decoder bench: {preset} preset, {points} points");
@@ -675,7 +689,6 @@ fn run(command: Command) -> CliResult {
                 };
                 decoders.push((preset, bench_decoder(&preset_by_name(preset)?, &options)?));
             }
-            let restores = bench_restores(&model, &example, !no_reference)?;
             if json {
                 let decoder: serde_json::Map<String, serde_json::Value> = decoders
                     .iter()
@@ -1028,12 +1041,15 @@ fn eval(config: &EvalConfig, methods: &mut [EvalMethod], out: &Path) -> CliResul
 fn bench_restores(
     model_path: &Path,
     example: &Path,
-    reference: bool,
+    variants: &[String],
 ) -> Result<Vec<bench::RestoreBenchRun>, Box<dyn std::error::Error>> {
+    let variants = variants
+        .iter()
+        .map(|name| bench::RestoreVariant::by_name(name))
+        .collect::<Result<Vec<_>, _>>()?;
     let model = ModelFile::load(model_path, &burn::prelude::Device::flex())?;
     let fractured = read_mesh(&example.join("fractured.stl"))?;
     let truth = read_mesh(&example.join("restoration.stl"))?;
-    let variants = bench::RestoreVariant::standard(reference);
     Ok(bench::bench_restore(
         model.decoder(),
         &fractured,

@@ -645,6 +645,20 @@ impl Latents {
         }
     }
 
+    /// z_C followed by z_B in one vector: both codes as one group of host parameters.
+    pub fn concatenated(&self) -> Vec<f32> {
+        self.complete.iter().chain(&self.break_).copied().collect()
+    }
+
+    /// The inverse of [`Latents::concatenated`]: the first `complete_dim` values are z_C.
+    pub fn from_concatenated(mut values: Vec<f32>, complete_dim: usize) -> Self {
+        let break_ = values.split_off(complete_dim.min(values.len()));
+        Self {
+            complete: values,
+            break_,
+        }
+    }
+
     /// Checks the code lengths against `config`.
     pub fn check(&self, config: &ShapeDecoderConfig) -> Result<(), DecoderError> {
         let expected = config.complete.latent_dim;

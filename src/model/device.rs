@@ -1,36 +1,41 @@
-//! The compute device by name: the CPU (burn's flex backend, always built) or, with the `cuda`
-//! cargo feature, an NVIDIA GPU through burn's CUDA backend. Everything in `model`, `train` and
-//! `restore` takes its device from the caller or from the model, so a GPU is this choice and a
-//! feature, not other code. The fused kernel ([`crate::model::fused`]) runs on the CPU only;
-//! on a GPU device [`crate::model::fused::Kernel::Auto`] picks burn.
+//! The compute device by name: the CPU (burn's flex backend, always built) or, with the `wgpu`
+//! cargo feature, a GPU through burn's wgpu backend (Vulkan, Metal or DirectX, whichever the
+//! machine offers). Everything in `model`, `train` and `restore` takes its device from the
+//! caller or from the model, so a GPU is this choice and a feature, not other code. The fused
+//! kernel ([`crate::model::fused`]) runs on the CPU only; on a GPU device
+//! [`crate::model::fused::Kernel::Auto`] picks burn.
+//!
+//! Why wgpu and not CUDA: burn 0.22's CUDA backend builds CubeCL's LLVM bundle, whose build
+//! script downloads LLVM, which an offline build (ours, CI's) cannot do.
 
 use burn::tensor::Device;
 
 /// The names [`device_by_name`] accepts in this build.
 pub fn device_names() -> &'static [&'static str] {
-    if cfg!(feature = "cuda") {
-        &["cpu", "cuda"]
+    if cfg!(feature = "wgpu") {
+        &["cpu", "gpu", "gpu:N"]
     } else {
         &["cpu"]
     }
 }
 
-/// The device called `name`: `cpu`, or `cuda` / `cuda:N` (GPU N) when built with the `cuda`
-/// feature.
+/// The device called `name`: `cpu`, or `gpu` (wgpu's preferred adapter) / `gpu:N` (discrete
+/// GPU N) when built with the `wgpu` feature.
 pub fn device_by_name(name: &str) -> Result<Device, String> {
     let lower = name.to_ascii_lowercase();
     if lower == "cpu" || lower == "flex" {
         return Ok(Device::flex());
     }
-    if let Some(index) = lower.strip_prefix("cuda") {
-        let index = match index.strip_prefix(':') {
-            Some(n) => n
-                .parse::<usize>()
-                .map_err(|_| format!("bad GPU index in {name:?}"))?,
-            None if index.is_empty() => 0,
-            None => return Err(format!("unknown device {name:?}: use cpu or cuda[:N]")),
+    if let Some(rest) = lower.strip_prefix("gpu") {
+        let index = match rest.strip_prefix(':') {
+            Some(n) => Some(
+                n.parse::<usize>()
+                    .map_err(|_| format!("bad GPU index in {name:?}"))?,
+            ),
+            None if rest.is_empty() => None,
+            None => return Err(format!("unknown device {name:?}: use cpu, gpu or gpu:N")),
         };
-        return cuda(index);
+        return gpu(index);
     }
     Err(format!(
         "unknown device {name:?}: this build knows {}",
@@ -38,14 +43,18 @@ pub fn device_by_name(name: &str) -> Result<Device, String> {
     ))
 }
 
-#[cfg(feature = "cuda")]
-fn cuda(index: usize) -> Result<Device, String> {
-    Ok(Device::cuda(index))
+#[cfg(feature = "wgpu")]
+fn gpu(index: Option<usize>) -> Result<Device, String> {
+    use burn::tensor::DeviceKind;
+    Ok(Device::wgpu(match index {
+        Some(index) => DeviceKind::DiscreteGpu(index),
+        None => DeviceKind::DefaultDevice,
+    }))
 }
 
-#[cfg(not(feature = "cuda"))]
-fn cuda(_index: usize) -> Result<Device, String> {
-    Err("this build has no GPU backend: rebuild with `--features cuda`".into())
+#[cfg(not(feature = "wgpu"))]
+fn gpu(_index: Option<usize>) -> Result<Device, String> {
+    Err("this build has no GPU backend: rebuild with `--features wgpu`".into())
 }
 
 #[cfg(test)]
@@ -61,12 +70,12 @@ mod tests {
                 .unwrap_err()
                 .contains("unknown device")
         );
-        assert!(device_by_name("cuda:x").unwrap_err().contains("GPU index"));
-        if !cfg!(feature = "cuda") {
+        assert!(device_by_name("gpu:x").unwrap_err().contains("GPU index"));
+        if !cfg!(feature = "wgpu") {
             assert!(
-                device_by_name("cuda")
+                device_by_name("gpu")
                     .unwrap_err()
-                    .contains("--features cuda")
+                    .contains("--features wgpu")
             );
             assert_eq!(device_names(), ["cpu"]);
         }

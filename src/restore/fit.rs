@@ -315,12 +315,7 @@ fn fit_fused(
     let pair = FusedDecoderPair::from_decoder(model)?;
     let mut workspace = FusedWorkspace::new(0);
     let complete_dim = start.complete.len();
-    let mut codes: Vec<f32> = start
-        .complete
-        .iter()
-        .chain(&start.break_)
-        .copied()
-        .collect();
+    let mut codes = start.concatenated();
     let mut gradient = vec![0.0f32; codes.len()];
     let mut optimizer = Adam::new(ADAM_EPSILON);
     let mut draw = Draw::default();
@@ -362,11 +357,7 @@ fn fit_fused(
             return Err(OptimiseError::Cancelled);
         }
     }
-    let break_ = codes.split_off(complete_dim);
-    Ok(Latents {
-        complete: codes,
-        break_,
-    })
+    Ok(Latents::from_concatenated(codes, complete_dim))
 }
 
 /// Occupancy of `part` at model-frame `points` (batched, no autodiff, dropout off); what mesh

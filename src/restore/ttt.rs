@@ -229,12 +229,7 @@ fn ttt_fused(
     drop(points);
     let pseudo = label_pseudo_restoration(&complete, sides.observed, config.complete_threshold);
     let complete_dim = latents.complete.len();
-    let mut codes: Vec<f32> = latents
-        .complete
-        .iter()
-        .chain(&latents.break_)
-        .copied()
-        .collect();
+    let mut codes = latents.concatenated();
     let mut code_gradient = vec![0.0f32; codes.len()];
     let mut network_optimizer = Adam::new(ADAM_EPSILON);
     let mut code_optimizer = Adam::new(ADAM_EPSILON);
@@ -275,15 +270,8 @@ fn ttt_fused(
             return Err(OptimiseError::Cancelled);
         }
     }
-    let break_ = codes.split_off(complete_dim);
     let decoder = pair.to_decoder(&model.device(), None)?;
-    Ok((
-        decoder,
-        Latents {
-            complete: codes,
-            break_,
-        },
-    ))
+    Ok((decoder, Latents::from_concatenated(codes, complete_dim)))
 }
 
 #[cfg(test)]
