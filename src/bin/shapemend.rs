@@ -874,22 +874,24 @@ fn validation_options(seed: u64) -> RestoreOptions {
 /// real distance of shapes inside the unit cube).
 const VALIDATION_FAILURE_CD: f64 = 1.0;
 
-/// Mean over `shapes` of CD(C) + CD(R) (2000 points, METHOD §7) after a latent fit to F alone.
+/// Mean over `shapes` of CD(C) + CD(R) (2000 points, METHOD §7) after a latent fit to F alone;
+/// CD(C) alone for a model without a break network, which predicts no R.
 fn validation_score(model: &ShapeDecoder, shapes: &[TrainingShape], seed: u64) -> f64 {
     let mut total = 0.0;
     for shape in shapes {
+        let mut parts = vec![(Part::Complete, &shape.meshes.complete)];
+        if model.break_.is_some() {
+            parts.push((Part::Restoration, &shape.meshes.restoration));
+        }
         let mut job = RestoreJob::new(model, validation_options(seed));
         let mut quiet = |_: &Progress| true;
         if job.set_fractured_mesh(&shape.meshes.fractured).is_err()
             || job.infer(&mut quiet).is_err()
         {
-            total += 2.0 * VALIDATION_FAILURE_CD;
+            total += parts.len() as f64 * VALIDATION_FAILURE_CD;
             continue;
         }
-        for (part, truth) in [
-            (Part::Complete, &shape.meshes.complete),
-            (Part::Restoration, &shape.meshes.restoration),
-        ] {
+        for (part, truth) in parts {
             total += job
                 .extract(part, &mut quiet)
                 .ok()
@@ -967,6 +969,7 @@ fn train(
             );
         }
     };
+    let score_name = if no_break { "CD(C)" } else { "CD(C)+CD(R)" };
     let mut best: Option<(usize, f64)> = None;
     let mut validate = |model: &ShapeDecoder, epoch: usize| {
         let score = validation_score(model, &validation, data.seed);
@@ -976,7 +979,7 @@ fn train(
         say(
             &bar,
             format!(
-                "epoch {epoch}: validation CD(C)+CD(R) {:.2} ×1e-4",
+                "epoch {epoch}: validation {score_name} {:.2} ×1e-4",
                 score * 1e4
             ),
         );
@@ -1010,7 +1013,7 @@ fn train(
         summary.kept_epoch,
         summary
             .validation_cd
-            .map(|cd| format!(" (validation CD(C)+CD(R) {:.2} ×1e-4)", cd * 1e4))
+            .map(|cd| format!(" (validation {score_name} {:.2} ×1e-4)", cd * 1e4))
             .unwrap_or_default(),
         out.display()
     );
