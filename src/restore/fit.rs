@@ -153,16 +153,15 @@ pub(crate) struct Draw {
 }
 
 impl Draw {
-    /// Draws `count` point indices, half from `inside` and the rest from `outside`, with
-    /// replacement (as the reference's random indices), reusing this draw's buffers.
-    pub fn balanced(
-        &mut self,
-        observed: &ObservedSamples,
-        inside: &[u32],
-        outside: &[u32],
-        count: usize,
-        rng: &mut ChaCha8Rng,
-    ) {
+    /// Draws `count` point indices, half from the side inside F and the rest from the side
+    /// outside, with replacement (as the reference's random indices), reusing this draw's
+    /// buffers.
+    pub fn balanced(&mut self, sides: Sides<'_>, count: usize, rng: &mut ChaCha8Rng) {
+        let Sides {
+            observed,
+            inside,
+            outside,
+        } = sides;
         self.indices.clear();
         for k in 0..count {
             let side = if k < count / 2 { inside } else { outside };
@@ -274,13 +273,7 @@ fn fit_burn(
     let mut optimizer = AdamConfig::new().with_epsilon(ADAM_EPSILON).init();
     let mut draw = Draw::default();
     for iteration in 0..config.iterations {
-        draw.balanced(
-            sides.observed,
-            sides.inside,
-            sides.outside,
-            config.points_per_iteration,
-            &mut rng,
-        );
+        draw.balanced(sides, config.points_per_iteration, &mut rng);
         let (xyz, fractured) = draw.tensors(&plain);
         let (zc, zb) = codes.tensors();
         let logits = frozen.forward(zc.clone(), zb.clone(), xyz);
@@ -320,13 +313,7 @@ fn fit_fused(
     let mut optimizer = Adam::new(ADAM_EPSILON);
     let mut draw = Draw::default();
     for iteration in 0..config.iterations {
-        draw.balanced(
-            sides.observed,
-            sides.inside,
-            sides.outside,
-            config.points_per_iteration,
-            &mut rng,
-        );
+        draw.balanced(sides, config.points_per_iteration, &mut rng);
         let (complete_latents, break_latents) = codes.split_at(complete_dim);
         let batch = Batch {
             shapes: 1,
@@ -349,9 +336,7 @@ fn fit_fused(
         if !report.total.is_finite() {
             return Err(OptimiseError::Diverged(iteration + 1));
         }
-        let grads = workspace.gradients();
-        gradient[..complete_dim].copy_from_slice(&grads.complete_latents);
-        gradient[complete_dim..].copy_from_slice(&grads.break_latents);
+        workspace.gradients().concatenated_latents(&mut gradient);
         optimizer.step(&mut codes, &gradient, fit_learning_rate(config, iteration));
         if !progress(iteration + 1, config.iterations, report.total) {
             return Err(OptimiseError::Cancelled);

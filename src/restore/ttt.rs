@@ -148,13 +148,7 @@ fn draw_step(
     rng: &mut ChaCha8Rng,
     pseudo: &[bool],
 ) {
-    draw.balanced(
-        sides.observed,
-        sides.inside,
-        sides.outside,
-        config.points_per_step,
-        rng,
-    );
+    draw.balanced(sides, config.points_per_step, rng);
     draw.pseudo_restoration.clear();
     draw.pseudo_restoration.extend(
         draw.indices
@@ -262,9 +256,9 @@ fn ttt_fused(
         if !report.total.is_finite() {
             return Err(OptimiseError::Diverged(step + 1));
         }
-        let grads = workspace.gradients();
-        code_gradient[..complete_dim].copy_from_slice(&grads.complete_latents);
-        code_gradient[complete_dim..].copy_from_slice(&grads.break_latents);
+        workspace
+            .gradients()
+            .concatenated_latents(&mut code_gradient);
         code_optimizer.step(&mut codes, &code_gradient, lr);
         if !progress(step + 1, config.steps, report.total) {
             return Err(OptimiseError::Cancelled);

@@ -161,6 +161,16 @@ pub struct FusedGradients {
     pub break_latents: Vec<f32>,
 }
 
+impl FusedGradients {
+    /// The latent gradients as one vector, z_C rows then z_B rows, written into `out` (the
+    /// layout of [`Latents::concatenated`] for one shape).
+    pub fn concatenated_latents(&self, out: &mut Vec<f32>) {
+        out.clear();
+        out.extend_from_slice(&self.complete_latents);
+        out.extend_from_slice(&self.break_latents);
+    }
+}
+
 /// Buffers reused across calls: activations, masks and scratch of both networks, the row
 /// chunking of the last batch size, and the gradients.
 #[derive(Debug, Default)]
