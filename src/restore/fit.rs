@@ -450,6 +450,14 @@ pub(crate) mod tests {
             .fold(0.0, f32::max)
     }
 
+    /// Asserts that two kernels' per-step losses agree to 1e-4 (relative above 1).
+    pub(crate) fn assert_losses_match(burn: &[f32], fused: &[f32]) {
+        assert_eq!(burn.len(), fused.len());
+        for (a, b) in burn.iter().zip(fused) {
+            assert!((a - b).abs() <= 1e-4 * a.abs().max(1.0), "loss {a} vs {b}");
+        }
+    }
+
     #[test]
     fn both_kernels_fit_the_same_codes() {
         let (model, _) = trained_tiny();
@@ -472,9 +480,7 @@ pub(crate) mod tests {
         let (fused, fused_losses) = run(Kernel::Fused);
         let (auto, _) = run(Kernel::Auto);
         assert_eq!(auto, fused, "Auto picks the fused kernel on the CPU");
-        for (a, b) in burn_losses.iter().zip(&fused_losses) {
-            assert!((a - b).abs() <= 1e-4 * a.abs().max(1.0), "loss {a} vs {b}");
-        }
+        assert_losses_match(&burn_losses, &fused_losses);
         let difference = code_difference(&burn, &fused);
         assert!(difference < 1e-4, "codes differ by {difference}");
         assert_ne!(

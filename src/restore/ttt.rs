@@ -271,7 +271,7 @@ fn ttt_fused(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::restore::fit::tests::code_difference;
+    use crate::restore::fit::tests::{assert_losses_match, code_difference};
     use crate::restore::fit::tests::{observed_sphere, quick_fit};
     use crate::restore::fit::{fit_latents, fractured_bce};
     use crate::train::test_support::trained_tiny;
@@ -332,9 +332,7 @@ mod tests {
         };
         let (burn_weights, burn_codes, burn_losses) = run(Kernel::Burn);
         let (fused_weights, fused_codes, fused_losses) = run(Kernel::Fused);
-        for (a, b) in burn_losses.iter().zip(&fused_losses) {
-            assert!((a - b).abs() <= 1e-4 * a.abs().max(1.0), "loss {a} vs {b}");
-        }
+        assert_losses_match(&burn_losses, &fused_losses);
         let codes = code_difference(&burn_codes, &fused_codes);
         assert!(codes < 1e-4, "codes differ by {codes}");
         for (a, b) in burn_weights.iter().zip(&fused_weights) {
