@@ -8,7 +8,7 @@
  * and OUT_PREFIX.3mf. Ctrl-C cancels cleanly: the signal handler only sets a flag, and the
  * progress callback returns non-zero when it sees it. Prints the time of each stage.
  *
- * Options (all optional; the library's defaults are the reference settings, which take long):
+ * Options (all optional; the library's defaults are the interactive CPU settings):
  *   --max-steps N     cancel after N progress reports (as Ctrl-C would)
  *   --iterations N    latent-fit iterations          --ttt N         test-time training steps
  *   --points N        points per iteration           --resolution N  extraction grid nodes per axis

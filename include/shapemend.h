@@ -93,10 +93,27 @@
 
 /*
  Integer option (extension): points sampled from a fractured mesh, a fifth uniformly in the
- model domain and the rest near its surface (2 to 16 777 216; default
- 500 000).
+ model domain and the rest near its surface (2 to 16 777 216; default 100 000).
  */
 #define SHAPEMEND_OPT_SAMPLE_COUNT 8
+
+/*
+ Integer option (extension): 1 (default) joins the restoration to the fractured mesh (the
+ predicted completion minus F, without slivers over F's skin); 0 keeps the networks' o_R.
+ */
+#define SHAPEMEND_OPT_JOIN_FRACTURE 9
+
+/*
+ Integer option (extension): 0 (default) keeps the largest piece of the restoration only; 1
+ keeps every piece.
+ */
+#define SHAPEMEND_OPT_KEEP_ALL_PIECES 10
+
+/*
+ Integer option (extension): 1 (default) stops test-time training when its loss on held-back
+ samples stops falling and keeps the best state; 0 runs every step.
+ */
+#define SHAPEMEND_OPT_TTT_EARLY_STOP 11
 
 /*
  Float option: weight α of the pseudo-label term of test-time training (finite, >= 0).
@@ -147,7 +164,7 @@
 /*
  ABI minor version: grows when functions, keys or codes are added.
  */
-#define SHAPEMEND_ABI_VERSION_MINOR 1
+#define SHAPEMEND_ABI_VERSION_MINOR 2
 
 /*
  `(major << 16) | minor` of the header the host compiled against.
@@ -382,8 +399,9 @@ void shapemend_job_cancel(struct shapemend_job *job);
  Extracts `part` (`SHAPEMEND_PART_*`) as a closed mesh in the caller's frame, from the
  test-time trained networks when that ran (`SHAPEMEND_STAGE_EXTRACT` reports). Needs infer
  (else `SHAPEMEND_ERR_BAD_STATE`); no surface is `SHAPEMEND_ERR_EMPTY_RESULT`. The
- restoration loses floating specks and is offset by `SHAPEMEND_OPT_CLEARANCE`. `*out` is a
- new mesh the host frees with `shapemend_mesh_free`.
+ restoration is joined to a mesh input (`SHAPEMEND_OPT_JOIN_FRACTURE`), keeps its largest
+ piece (`SHAPEMEND_OPT_KEEP_ALL_PIECES`) and is offset by `SHAPEMEND_OPT_CLEARANCE`. `*out`
+ is a new mesh the host frees with `shapemend_mesh_free`.
 
  # Safety
  `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`; `out` is
@@ -508,7 +526,7 @@ void shapemend_model_free(struct shapemend_model *m);
 shapemend_status shapemend_options_new(struct shapemend_options **out);
 
 /*
- Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `SHAPEMEND_OPT_SAMPLE_COUNT`). A float
+ Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `SHAPEMEND_OPT_TTT_EARLY_STOP`). A float
  key, an unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT` and leaves
  the options unchanged.
 

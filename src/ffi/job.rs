@@ -358,8 +358,9 @@ pub unsafe extern "C" fn shapemend_job_cancel(job: *mut shapemend_job) {
 /// Extracts `part` (`SHAPEMEND_PART_*`) as a closed mesh in the caller's frame, from the
 /// test-time trained networks when that ran (`SHAPEMEND_STAGE_EXTRACT` reports). Needs infer
 /// (else `SHAPEMEND_ERR_BAD_STATE`); no surface is `SHAPEMEND_ERR_EMPTY_RESULT`. The
-/// restoration loses floating specks and is offset by `SHAPEMEND_OPT_CLEARANCE`. `*out` is a
-/// new mesh the host frees with `shapemend_mesh_free`.
+/// restoration is joined to a mesh input (`SHAPEMEND_OPT_JOIN_FRACTURE`), keeps its largest
+/// piece (`SHAPEMEND_OPT_KEEP_ALL_PIECES`) and is offset by `SHAPEMEND_OPT_CLEARANCE`. `*out`
+/// is a new mesh the host frees with `shapemend_mesh_free`.
 ///
 /// # Safety
 /// `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`; `out` is

@@ -1,9 +1,9 @@
 //! `shapemend_options`: the settings of a restore, set key by key and copied into each job.
 //!
 //! A fresh handle holds the engine's defaults ([`RestoreOptions::default`], "the model's
-//! presets" of C_API.md: the reference's latent-fit, test-time-training and extraction
-//! settings). Every value is range-checked when it is set, so a job never starts with a setting
-//! the engine would refuse halfway through.
+//! presets" of docs/C_API.md: the interactive CPU settings, not the reference's much longer
+//! iteration counts). Every value is range-checked when it is set, so a job never starts with a
+//! setting the engine would refuse halfway through.
 
 use crate::geometry::UpAxis;
 use crate::restore::extract::MAX_RESOLUTION;
@@ -30,9 +30,17 @@ pub const SHAPEMEND_OPT_GRID_RESOLUTION: u32 = 6;
 /// caller's frame.
 pub const SHAPEMEND_OPT_UP_AXIS: u32 = 7;
 /// Integer option (extension): points sampled from a fractured mesh, a fifth uniformly in the
-/// model domain and the rest near its surface (2 to 16 777 216; default
-/// 500 000).
+/// model domain and the rest near its surface (2 to 16 777 216; default 100 000).
 pub const SHAPEMEND_OPT_SAMPLE_COUNT: u32 = 8;
+/// Integer option (extension): 1 (default) joins the restoration to the fractured mesh (the
+/// predicted completion minus F, without slivers over F's skin); 0 keeps the networks' o_R.
+pub const SHAPEMEND_OPT_JOIN_FRACTURE: u32 = 9;
+/// Integer option (extension): 0 (default) keeps the largest piece of the restoration only; 1
+/// keeps every piece.
+pub const SHAPEMEND_OPT_KEEP_ALL_PIECES: u32 = 10;
+/// Integer option (extension): 1 (default) stops test-time training when its loss on held-back
+/// samples stops falling and keeps the best state; 0 runs every step.
+pub const SHAPEMEND_OPT_TTT_EARLY_STOP: u32 = 11;
 /// Float option: weight α of the pseudo-label term of test-time training (finite, >= 0).
 pub const SHAPEMEND_OPT_TTT_ALPHA: u32 = 100;
 /// Float option: offset of the restoration surface in caller units; negative shrinks it so a
@@ -81,6 +89,17 @@ fn count_in(name: &str, value: i64, min: i64, max: i64) -> Result<usize, FfiErro
     }
 }
 
+/// A 0/1 switch option.
+fn switch(name: &str, value: i64) -> Result<bool, FfiError> {
+    match value {
+        0 => Ok(false),
+        1 => Ok(true),
+        _ => Err(FfiError::invalid(format!(
+            "{name} must be 0 or 1, not {value}"
+        ))),
+    }
+}
+
 impl shapemend_options {
     /// Sets an integer option after checking key and range; nothing changes on error.
     pub(crate) fn set_int(&mut self, key: u32, value: i64) -> Result<(), FfiError> {
@@ -97,7 +116,7 @@ impl shapemend_options {
             }
             SHAPEMEND_OPT_POINTS_PER_ITERATION => {
                 o.points_per_iteration =
-                    count_in("POINTS_PER_ITERATION", value, 1, MAX_POINTS_PER_ITERATION)?
+                    count_in("POINTS_PER_ITERATION", value, 2, MAX_POINTS_PER_ITERATION)?
             }
             SHAPEMEND_OPT_GRID_RESOLUTION => {
                 o.grid_resolution = count_in(
@@ -117,6 +136,9 @@ impl shapemend_options {
             SHAPEMEND_OPT_SAMPLE_COUNT => {
                 o.sample_count = count_in("SAMPLE_COUNT", value, 2, MAX_SAMPLE_COUNT)?
             }
+            SHAPEMEND_OPT_JOIN_FRACTURE => o.join_fracture = switch("JOIN_FRACTURE", value)?,
+            SHAPEMEND_OPT_KEEP_ALL_PIECES => o.keep_all_pieces = switch("KEEP_ALL_PIECES", value)?,
+            SHAPEMEND_OPT_TTT_EARLY_STOP => o.ttt_early_stop = switch("TTT_EARLY_STOP", value)?,
             key if float_key(key) => {
                 return Err(FfiError::invalid(format!(
                     "option {key} takes a float: use shapemend_options_set_float"
@@ -182,7 +204,7 @@ impl shapemend_options {
 }
 
 fn int_key(key: u32) -> bool {
-    (SHAPEMEND_OPT_THREADS..=SHAPEMEND_OPT_SAMPLE_COUNT).contains(&key)
+    (SHAPEMEND_OPT_THREADS..=SHAPEMEND_OPT_TTT_EARLY_STOP).contains(&key)
 }
 
 fn float_key(key: u32) -> bool {
@@ -209,7 +231,7 @@ pub unsafe extern "C" fn shapemend_options_new(
     })
 }
 
-/// Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `SHAPEMEND_OPT_SAMPLE_COUNT`). A float
+/// Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `SHAPEMEND_OPT_TTT_EARLY_STOP`). A float
 /// key, an unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT` and leaves
 /// the options unchanged.
 ///
@@ -300,6 +322,9 @@ mod tests {
             (SHAPEMEND_OPT_GRID_RESOLUTION, 33),
             (SHAPEMEND_OPT_UP_AXIS, 2),
             (SHAPEMEND_OPT_SAMPLE_COUNT, 5000),
+            (SHAPEMEND_OPT_JOIN_FRACTURE, 0),
+            (SHAPEMEND_OPT_KEEP_ALL_PIECES, 1),
+            (SHAPEMEND_OPT_TTT_EARLY_STOP, 0),
         ] {
             assert_eq!(set_int(key, value), SHAPEMEND_OK, "key {key}");
         }
@@ -325,6 +350,10 @@ mod tests {
             infer_learning_rate: 1e-2,
             ttt_learning_rate: 2e-3,
             kernel: crate::model::fused::Kernel::Auto,
+            join_fracture: false,
+            join: crate::restore::join::JoinConfig::default(),
+            keep_all_pieces: true,
+            ttt_early_stop: false,
         };
         assert_eq!(unsafe { &*o }.options, want);
         unsafe { shapemend_options_free(o) };
@@ -342,14 +371,18 @@ mod tests {
             (SHAPEMEND_OPT_INFER_ITERATIONS, MAX_ITERATIONS + 1),
             (SHAPEMEND_OPT_TTT_ITERATIONS, -5),
             (SHAPEMEND_OPT_POINTS_PER_ITERATION, 0),
+            (SHAPEMEND_OPT_POINTS_PER_ITERATION, 1),
             (SHAPEMEND_OPT_GRID_RESOLUTION, 7),
             (SHAPEMEND_OPT_GRID_RESOLUTION, MAX_GRID_RESOLUTION + 1),
             (SHAPEMEND_OPT_UP_AXIS, 3),
             (SHAPEMEND_OPT_UP_AXIS, -1),
             (SHAPEMEND_OPT_SAMPLE_COUNT, 1),
+            (SHAPEMEND_OPT_JOIN_FRACTURE, 2),
+            (SHAPEMEND_OPT_KEEP_ALL_PIECES, -1),
             (SHAPEMEND_OPT_TTT_ALPHA, 1),
             (0, 1),
-            (9, 1),
+            (SHAPEMEND_OPT_TTT_EARLY_STOP, 3),
+            (12, 1),
             (99, 1),
             (u32::MAX, 1),
         ] {

@@ -18,7 +18,8 @@ use super::extract::{
     largest_components, offset_solid_mesh,
 };
 use super::fit::{FitConfig, Latents, ObservedSamples, OptimiseError, Part, fit_latents};
-use super::ttt::{TttConfig, test_time_train};
+use super::join::{FractureJoin, JoinConfig, piece_with_most_restoration};
+use super::ttt::{DEFAULT_HOLDOUT_FRACTION, TttConfig, test_time_train};
 use crate::geometry::sampling::{sample_box, sample_near_surface};
 use crate::geometry::transform::MODEL_DOMAIN_HALF_EXTENT;
 use crate::geometry::winding::WindingNumber;
@@ -32,8 +33,10 @@ const UNIFORM_SAMPLE_SHARE: f64 = 0.2;
 /// Standard deviation (model units) of the near-surface samples of a fractured mesh.
 const NEAR_SURFACE_SIGMA: f32 = 0.01;
 
-/// Components of a restoration smaller than this share of the largest one are dropped as specks.
-const MIN_COMPONENT_SHARE: f32 = 0.05;
+/// The component share that keeps only the largest piece of a restoration (the printable part;
+/// decoders leave blobs away from the break that a user would not print). An enclosed void's
+/// surface is a piece of its own and is dropped with the rest, so a single piece is solid.
+const SINGLE_PIECE: f32 = 1.0;
 
 /// Settings of a job. The defaults are the interactive CPU settings (a few seconds per stage on
 /// two cores with the `cpu` preset, measured in README.md); [`RestoreOptions::reference`] gives the
@@ -71,6 +74,18 @@ pub struct RestoreOptions {
     /// Which implementation runs the fit, test-time training and extraction
     /// ([`Kernel::Auto`]: the fused CPU kernel for a decoder pair on the CPU).
     pub kernel: Kernel,
+    /// Join the restoration to the fractured mesh ([`super::join`]): the predicted completion
+    /// minus the user's F, without slivers over F's skin, so the part meets F's fracture face
+    /// exactly. Off, or with occupancy input (no mesh to join to), the restoration is the
+    /// networks' o_C·(1 − o_B).
+    pub join_fracture: bool,
+    /// Settings of the join (sliver thickness, dilation of the break network's region).
+    pub join: JoinConfig,
+    /// Keep every piece of the restoration (specks included) instead of the largest one only.
+    pub keep_all_pieces: bool,
+    /// Stop test-time training when the loss on held-back observed points stops falling and
+    /// keep its best state ([`super::ttt`]); off runs every step and keeps the last.
+    pub ttt_early_stop: bool,
 }
 
 /// Latent-fit iterations of the interactive settings (reference 1600).
@@ -125,6 +140,10 @@ impl RestoreOptions {
             ttt_learning_rate: ttt.peak_lr,
             sample_count: 500_000,
             kernel: fit.kernel,
+            join_fracture: true,
+            join: JoinConfig::default(),
+            keep_all_pieces: false,
+            ttt_early_stop: true,
         }
     }
 }
@@ -218,6 +237,8 @@ impl From<ExtractError> for JobError {
 struct Input {
     observed: ObservedSamples,
     frame: Similarity,
+    /// The fractured mesh's inside test in the model frame (mesh input only), for the join.
+    fractured: Option<Arc<WindingNumber>>,
 }
 
 /// Where the job stands; each state keeps what the next calls need.
@@ -305,7 +326,7 @@ impl<'m> RestoreJob<'m> {
             ((self.options.sample_count as f64 * UNIFORM_SAMPLE_SHARE).round() as usize).max(1);
         let near_count = self.options.sample_count - uniform_count;
         let seed = self.options.seed;
-        let observed = self.in_pool(|| {
+        let (observed, winding) = self.in_pool(|| {
             let domain = Aabb::new(
                 Vec3::splat(-MODEL_DOMAIN_HALF_EXTENT),
                 Vec3::splat(MODEL_DOMAIN_HALF_EXTENT),
@@ -317,17 +338,23 @@ impl<'m> RestoreJob<'m> {
                 NEAR_SURFACE_SIGMA,
                 seed,
             ));
-            let fractured = WindingNumber::new(&model_mesh).contains_batch(&points);
-            ObservedSamples {
+            let winding = WindingNumber::new(&model_mesh);
+            let fractured = winding.contains_batch(&points);
+            let observed = ObservedSamples {
                 points: points.iter().map(|p| p.to_array()).collect(),
                 fractured,
-            }
+            };
+            (observed, winding)
         })?;
         // A flat or inside-out mesh labels no point inside; the fit could not use it.
         observed
             .split()
             .map_err(|e| JobError::InvalidInput(format!("fractured mesh: {e}")))?;
-        self.state = State::HasInput(Input { observed, frame });
+        self.state = State::HasInput(Input {
+            observed,
+            frame,
+            fractured: Some(Arc::new(winding)),
+        });
         self.timings.sampling = started.elapsed();
         Ok(())
     }
@@ -376,7 +403,11 @@ impl<'m> RestoreJob<'m> {
         observed
             .split()
             .map_err(|e| JobError::InvalidInput(e.to_string()))?;
-        self.state = State::HasInput(Input { observed, frame });
+        self.state = State::HasInput(Input {
+            observed,
+            frame,
+            fractured: None,
+        });
         self.timings.sampling = started.elapsed();
         Ok(())
     }
@@ -451,6 +482,11 @@ impl<'m> RestoreJob<'m> {
             final_lr: defaults.final_lr * rate_scale,
             seed: self.options.seed,
             kernel: self.options.kernel,
+            holdout_fraction: if self.options.ttt_early_stop {
+                DEFAULT_HOLDOUT_FRACTION
+            } else {
+                0.0
+            },
             ..defaults
         };
         let started = Instant::now();
@@ -475,8 +511,9 @@ impl<'m> RestoreJob<'m> {
     /// The mesh of `part` in the caller's frame, from the test-time trained networks when that
     /// ran and the fitted codes on the loaded model otherwise. Needs [`RestoreJob::infer`].
     ///
-    /// A restoration loses its floating specks ([`largest_components`]) and is offset by the
-    /// clearance when that is not zero. The mesh is closed and outward-oriented.
+    /// A restoration from mesh input is joined to the fractured mesh (unless
+    /// `join_fracture` is off), keeps only its largest piece (unless `keep_all_pieces`) and is
+    /// offset by the clearance when that is not zero. The mesh is closed and outward-oriented.
     pub fn extract(&mut self, part: Part, progress: &mut ProgressFn<'_>) -> Result<Mesh, JobError> {
         let State::Inferred {
             input,
@@ -513,7 +550,7 @@ impl<'m> RestoreJob<'m> {
         let result = (|| {
             // The evaluator cannot return an error: keep the first one and hand back NaN, which
             // makes the extraction stop, then report the kept error instead.
-            let mut model_error = None;
+            let model_error = std::cell::RefCell::new(None);
             let mut fused = match self.options.kernel.runs_fused(decoder) {
                 Ok(true) => Some((
                     FusedDecoderPair::from_decoder(decoder).map_err(OptimiseError::from)?,
@@ -522,19 +559,47 @@ impl<'m> RestoreJob<'m> {
                 Ok(false) => None,
                 Err(error) => return Err(JobError::Optimise(error.into())),
             };
-            let mut evaluate = |points: &[Vec3]| {
-                let values = match &mut fused {
-                    Some((pair, workspace)) => pair
-                        .occupancy(workspace, latents, points, part)
+            // o_C and o_B (the part's occupancy in the first slot when `part` is not the
+            // join's pair): one forward pass on the fused kernel.
+            let mut network = |points: &[Vec3], part: Option<Part>| {
+                let values = match (&mut fused, part) {
+                    (Some((pair, workspace)), None) => pair
+                        .complete_and_break(workspace, latents, points)
                         .map_err(OptimiseError::from),
-                    None => decoder
+                    (Some((pair, workspace)), Some(part)) => pair
+                        .occupancy(workspace, latents, points, part)
+                        .map(|values| (values, Vec::new()))
+                        .map_err(OptimiseError::from),
+                    (None, None) => decoder
+                        .occupancy(latents, points, Part::Complete)
+                        .and_then(|c| Ok((c, decoder.occupancy(latents, points, Part::Break)?)))
+                        .map_err(OptimiseError::from),
+                    (None, Some(part)) => decoder
                         .occupancy(latents, points, part)
+                        .map(|values| (values, Vec::new()))
                         .map_err(OptimiseError::from),
                 };
                 values.unwrap_or_else(|error| {
-                    model_error.get_or_insert(error);
-                    vec![f32::NAN; points.len()]
+                    model_error.borrow_mut().get_or_insert(error);
+                    (vec![f32::NAN; points.len()], vec![f32::NAN; points.len()])
                 })
+            };
+            let join = match (&input.fractured, part) {
+                (Some(fractured), Part::Restoration) if self.options.join_fracture => {
+                    Some(FractureJoin::new(
+                        Arc::clone(fractured),
+                        self.options.join,
+                        &mut |points: &[Vec3]| network(points, None),
+                    ))
+                }
+                _ => None,
+            };
+            let mut evaluate = |points: &[Vec3]| match &join {
+                Some(join) => {
+                    let (complete, break_) = network(points, None);
+                    join.restoration_occupancy(points, &complete, &break_)
+                }
+                None => network(points, Some(part)).0,
             };
             let mut report = |done: usize, total: usize| {
                 step_allowed(
@@ -549,12 +614,26 @@ impl<'m> RestoreJob<'m> {
                 )
             };
             let extracted = extract_multires(&config, &mut evaluate, &mut report);
-            if let Some(error) = model_error {
+            if let Some(error) = model_error.borrow_mut().take() {
                 return Err(JobError::Optimise(error));
             }
             let mut mesh = extracted?.mesh;
+            if part == Part::Restoration && !self.options.keep_all_pieces {
+                mesh = if join.is_some() {
+                    let seed = self.options.seed;
+                    piece_with_most_restoration(
+                        &mesh,
+                        &mut |points: &[Vec3]| network(points, Some(Part::Restoration)).0,
+                        seed,
+                    )
+                } else {
+                    largest_components(&mesh, SINGLE_PIECE)
+                };
+            }
+            if let Some(error) = model_error.borrow_mut().take() {
+                return Err(JobError::Optimise(error));
+            }
             if part == Part::Restoration {
-                mesh = largest_components(&mesh, MIN_COMPONENT_SHARE);
                 if clearance != 0.0 {
                     let distance = frame.length_to_model(clearance);
                     mesh =

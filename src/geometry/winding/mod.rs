@@ -166,11 +166,25 @@ impl WindingNumber {
     /// Closest point of the surface to `p` and its distance. For an empty mesh there is no
     /// surface: `(p, f32::INFINITY)`.
     pub fn closest_point(&self, p: Vec3) -> (Vec3, f32) {
+        let (_, point, distance) = self.closest_triangle(p);
+        (point, distance)
+    }
+
+    /// The triangles in the evaluator's own order (the order [`WindingNumber::closest_triangle`]
+    /// indexes), as corner triples.
+    pub fn triangles(&self) -> &[[Vec3; 3]] {
+        &self.bvh.triangles
+    }
+
+    /// Index (into [`WindingNumber::triangles`]) of the triangle nearest to `p`, the closest
+    /// point on it and its distance. For an empty mesh: `(usize::MAX, p, f32::INFINITY)`.
+    pub fn closest_triangle(&self, p: Vec3) -> (usize, Vec3, f32) {
         let nodes = &self.bvh.nodes;
+        let mut best_triangle = usize::MAX;
         let mut best_point = p;
         let mut best_distance_sq = f32::INFINITY;
         if nodes.is_empty() {
-            return (best_point, best_distance_sq);
+            return (best_triangle, best_point, best_distance_sq);
         }
         let mut stack = [0u32; STACK_CAPACITY];
         let mut len = 1;
@@ -183,12 +197,13 @@ impl WindingNumber {
             }
             if node.is_leaf() {
                 let range = node.first as usize..(node.first + node.count) as usize;
-                for corners in &self.bvh.triangles[range] {
+                for (index, corners) in range.clone().zip(&self.bvh.triangles[range]) {
                     let candidate = closest_point_on_triangle(p, corners);
                     let distance_sq = candidate.distance_squared(p);
                     if distance_sq < best_distance_sq {
                         best_distance_sq = distance_sq;
                         best_point = candidate;
+                        best_triangle = index;
                     }
                 }
                 continue;
@@ -211,7 +226,7 @@ impl WindingNumber {
                 len += 1;
             }
         }
-        (best_point, best_distance_sq.sqrt())
+        (best_triangle, best_point, best_distance_sq.sqrt())
     }
 
     /// Distance to the surface, negative where the winding number is at least ½ (inside).

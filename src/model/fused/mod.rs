@@ -586,12 +586,34 @@ impl FusedDecoderPair {
         points: &[Vec3],
         part: Part,
     ) -> Result<Vec<f32>, FusedError> {
+        let (complete, break_) = self.complete_and_break(workspace, latents, points)?;
+        Ok(complete
+            .iter()
+            .zip(break_)
+            .map(|(&c, b)| match part {
+                Part::Complete => c,
+                Part::Break => b,
+                Part::Fractured => c * b,
+                Part::Restoration => c * (1.0 - b),
+            })
+            .collect())
+    }
+
+    /// o_C and o_B at model-frame `points` from one forward pass of both networks (dropout off).
+    pub fn complete_and_break(
+        &self,
+        workspace: &mut FusedWorkspace,
+        latents: &Latents,
+        points: &[Vec3],
+    ) -> Result<(Vec<f32>, Vec<f32>), FusedError> {
         latents.check(&self.config)?;
         if let Some(index) = points.iter().position(|p| !p.is_finite()) {
             return Err(DecoderError::NonFinitePoint(index).into());
         }
-        let mut out = Vec::with_capacity(points.len());
+        let mut complete = Vec::with_capacity(points.len());
+        let mut break_ = Vec::with_capacity(points.len());
         let mut xyz = Vec::with_capacity(3 * OCCUPANCY_BATCH.min(points.len()));
+        let sigmoid = |x: f32| 1.0 / (1.0 + (-x).exp());
         for chunk in points.chunks(OCCUPANCY_BATCH) {
             xyz.clear();
             xyz.extend(chunk.iter().flat_map(|p| p.to_array()));
@@ -603,15 +625,10 @@ impl FusedDecoderPair {
                 break_latents: &latents.break_,
             };
             let (c, b) = self.forward(workspace, &batch, None)?;
-            let sigmoid = |x: f32| 1.0 / (1.0 + (-x).exp());
-            out.extend(c.iter().zip(b).map(|(&c, &b)| match part {
-                Part::Complete => sigmoid(c),
-                Part::Break => sigmoid(b),
-                Part::Fractured => sigmoid(c) * sigmoid(b),
-                Part::Restoration => sigmoid(c) * sigmoid(-b),
-            }));
+            complete.extend(c.iter().map(|&c| sigmoid(c)));
+            break_.extend(b.iter().map(|&b| sigmoid(b)));
         }
-        Ok(out)
+        Ok((complete, break_))
     }
 }
 
