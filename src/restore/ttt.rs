@@ -8,12 +8,20 @@
 //! `BCE(ô_F, F) + α·BCE(ô_R, R̂) + 1e-10·(−log mean ô_R)`, by Adam with a linear warm-up to the
 //! peak rate over the first tenth of the steps and a cosine from 4e-3 down to 1e-3 after it.
 //! The model passed in never changes, so one loaded model can serve many jobs at once.
+//!
+//! **Ours: a stopping rule without ground truth.** The reference runs a fixed 3000 steps, and
+//! with small models long runs over-fit F and grow restoration volume away from the break. A
+//! share of the observed points ([`TttConfig::holdout_fraction`]) is held back from the steps;
+//! every [`TttConfig::check_every`] steps the TTT objective is measured on them (balanced by side
+//! of F, dropout off), the best state so far is kept, and training stops after
+//! [`TttConfig::patience`] checks without a new best. The result is the best state, which may be
+//! the fitted one itself: then test-time training changes nothing.
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Tensor, TensorData};
 use glam::Vec3;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -46,7 +54,34 @@ pub struct TttConfig {
     /// Which implementation runs the training.
     #[serde(default)]
     pub kernel: Kernel,
+    /// Share of the observed points held back to decide when to stop (0: no stopping rule,
+    /// all `steps` run and the last state is the result).
+    #[serde(default)]
+    pub holdout_fraction: f64,
+    /// Steps between two measurements of the held-back loss.
+    #[serde(default = "default_check_every")]
+    pub check_every: usize,
+    /// Measurements without a new best after which training stops.
+    #[serde(default = "default_patience")]
+    pub patience: usize,
 }
+
+fn default_check_every() -> usize {
+    DEFAULT_CHECK_EVERY
+}
+
+fn default_patience() -> usize {
+    DEFAULT_PATIENCE
+}
+
+/// Default [`TttConfig::holdout_fraction`] of the interactive settings.
+pub const DEFAULT_HOLDOUT_FRACTION: f64 = 0.1;
+/// Default [`TttConfig::check_every`].
+pub const DEFAULT_CHECK_EVERY: usize = 10;
+/// Default [`TttConfig::patience`].
+pub const DEFAULT_PATIENCE: usize = 3;
+/// Most held-back points measured per side of F at a check.
+const MAX_HELD_OUT_PER_SIDE: usize = 2048;
 
 impl Default for TttConfig {
     fn default() -> Self {
@@ -61,6 +96,9 @@ impl Default for TttConfig {
             complete_threshold: 0.5,
             seed: 0,
             kernel: Kernel::Auto,
+            holdout_fraction: 0.0,
+            check_every: DEFAULT_CHECK_EVERY,
+            patience: DEFAULT_PATIENCE,
         }
     }
 }
@@ -104,6 +142,130 @@ fn label_pseudo_restoration(
         .zip(&observed.fractured)
         .map(|(&c, &f)| c > threshold && !f)
         .collect()
+}
+
+/// The observed points held back from the steps, balanced by side of F, with their labels.
+struct HeldOut {
+    points: Vec<Vec3>,
+    fractured: Vec<bool>,
+    pseudo_restoration: Vec<bool>,
+    alpha: f32,
+}
+
+impl HeldOut {
+    /// Splits `inside` and `outside` (indices of observed points): returns the indices left for
+    /// training and the held-back set (None when the fraction holds nothing back on a side).
+    fn split(
+        sides: Sides<'_>,
+        pseudo: &[bool],
+        config: &TttConfig,
+    ) -> (Vec<u32>, Vec<u32>, Option<HeldOut>) {
+        let fraction = if config.holdout_fraction.is_finite() {
+            config.holdout_fraction.clamp(0.0, 0.5)
+        } else {
+            0.0
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ HOLDOUT_SEED_STREAM);
+        let mut split_side = |side: &[u32]| {
+            let held = ((side.len() as f64 * fraction) as usize).min(MAX_HELD_OUT_PER_SIDE);
+            let mut order = side.to_vec();
+            // A partial Fisher–Yates shuffle picks the held-back points uniformly.
+            for k in 0..held {
+                let j = rng.random_range(k..order.len());
+                order.swap(k, j);
+            }
+            let train = order.split_off(held);
+            (train, order)
+        };
+        let (train_inside, held_inside) = split_side(sides.inside);
+        let (train_outside, held_outside) = split_side(sides.outside);
+        if held_inside.is_empty()
+            || held_outside.is_empty()
+            || train_inside.is_empty()
+            || train_outside.is_empty()
+        {
+            return (sides.inside.to_vec(), sides.outside.to_vec(), None);
+        }
+        let held: Vec<u32> = held_inside.into_iter().chain(held_outside).collect();
+        let held_out = HeldOut {
+            points: held
+                .iter()
+                .map(|&i| sides.observed.points[i as usize].into())
+                .collect(),
+            fractured: held
+                .iter()
+                .map(|&i| sides.observed.fractured[i as usize])
+                .collect(),
+            pseudo_restoration: held.iter().map(|&i| pseudo[i as usize]).collect(),
+            alpha: config.alpha,
+        };
+        (train_inside, train_outside, Some(held_out))
+    }
+
+    /// The TTT objective on the held-back points from their o_F and o_R: BCE(ô_F, F) averaged
+    /// per side of F, plus α·BCE(ô_R, R̂).
+    fn loss(&self, fractured: &[f32], restoration: &[f32]) -> f32 {
+        let bce = |p: f32, label: bool| {
+            let p = p.clamp(1e-6, 1.0 - 1e-6);
+            -(if label { p.ln() } else { (1.0 - p).ln() })
+        };
+        let mut side_sum = [0.0f64; 2];
+        let mut side_count = [0usize; 2];
+        let mut pseudo = 0.0f64;
+        for k in 0..self.points.len() {
+            let side = usize::from(self.fractured[k]);
+            side_sum[side] += f64::from(bce(fractured[k], self.fractured[k]));
+            side_count[side] += 1;
+            pseudo += f64::from(bce(restoration[k], self.pseudo_restoration[k]));
+        }
+        let data = (0..2)
+            .map(|s| side_sum[s] / side_count[s].max(1) as f64)
+            .sum::<f64>()
+            / 2.0;
+        (data + f64::from(self.alpha) * pseudo / self.points.len().max(1) as f64) as f32
+    }
+}
+
+/// Stream mixed into the seed of the held-back split, so it differs from the step draws.
+const HOLDOUT_SEED_STREAM: u64 = 0x7e1d_0b0c;
+
+/// The stopping rule's bookkeeping: the best held-back loss and how long ago it was seen.
+struct Plateau {
+    best: f32,
+    checks_since_best: usize,
+    patience: usize,
+}
+
+impl Plateau {
+    fn new(initial: f32, patience: usize) -> Self {
+        Self {
+            best: initial,
+            checks_since_best: 0,
+            patience: patience.max(1),
+        }
+    }
+
+    /// Records a measurement; returns whether it is a new best.
+    fn improved(&mut self, loss: f32) -> bool {
+        if loss.is_finite() && loss < self.best {
+            self.best = loss;
+            self.checks_since_best = 0;
+            true
+        } else {
+            self.checks_since_best += 1;
+            false
+        }
+    }
+
+    fn exhausted(&self) -> bool {
+        self.checks_since_best >= self.patience
+    }
+}
+
+/// Whether 0-based `step` ends with a check of the held-back loss: every `check_every` steps
+/// and the last step, so no trained step goes unjudged.
+fn is_check_step(config: &TttConfig, step: usize) -> bool {
+    (step + 1).is_multiple_of(config.check_every.max(1)) || step + 1 == config.steps
 }
 
 /// Trains a private copy of `model` and the codes `latents` on the observed object and returns
@@ -165,6 +327,22 @@ fn ttt_burn(
     progress: &mut dyn FnMut(usize, usize, f32) -> bool,
 ) -> Result<(ShapeDecoder, Latents), OptimiseError> {
     let pseudo = pseudo_restoration(model, latents, sides.observed, config.complete_threshold)?;
+    let (train_inside, train_outside, held_out) = HeldOut::split(sides, &pseudo, config);
+    let sides = Sides {
+        observed: sides.observed,
+        inside: &train_inside,
+        outside: &train_outside,
+    };
+    let held_loss = |decoder: &ShapeDecoder, latents: &Latents| -> Result<f32, OptimiseError> {
+        let Some(held) = &held_out else {
+            return Ok(f32::NAN);
+        };
+        let fractured = decoder.occupancy(latents, &held.points, Part::Fractured)?;
+        let restoration = decoder.occupancy(latents, &held.points, Part::Restoration)?;
+        Ok(held.loss(&fractured, &restoration))
+    };
+    let mut plateau = Plateau::new(held_loss(model, latents)?, config.patience);
+    let mut best: Option<(ShapeDecoder, Latents)> = None;
     let plain = model.device().without_autodiff();
     let train_device = plain.clone().autodiff();
     // `valid` then `train` gives trainable copies of the weights on the autodiff device; the
@@ -199,12 +377,27 @@ fn ttt_burn(
         if !progress(step + 1, config.steps, value) {
             return Err(OptimiseError::Cancelled);
         }
+        if held_out.is_some() && is_check_step(config, step) {
+            let state = (decoder.valid(), last_code(&codes)?);
+            if plateau.improved(held_loss(&state.0, &state.1)?) {
+                best = Some(state);
+            } else if plateau.exhausted() {
+                break;
+            }
+        }
     }
-    let latents = codes
+    if held_out.is_some() {
+        return Ok(best.unwrap_or_else(|| (model.clone(), latents.clone())));
+    }
+    Ok((decoder.valid(), last_code(&codes)?))
+}
+
+/// The one row of a job's code table.
+fn last_code(codes: &LatentCodes) -> Result<Latents, OptimiseError> {
+    codes
         .to_latents()
         .pop()
-        .ok_or_else(|| OptimiseError::InvalidConfig("no codes".into()))?;
-    Ok((decoder.valid(), latents))
+        .ok_or_else(|| OptimiseError::InvalidConfig("no codes".into()))
 }
 
 /// The same training on the fused kernel: a private [`FusedDecoderPair`] with host Adam states
@@ -222,6 +415,25 @@ fn ttt_fused(
     let complete = pair.occupancy(&mut workspace, latents, &points, Part::Complete)?;
     drop(points);
     let pseudo = label_pseudo_restoration(&complete, sides.observed, config.complete_threshold);
+    let (train_inside, train_outside, held_out) = HeldOut::split(sides, &pseudo, config);
+    let sides = Sides {
+        observed: sides.observed,
+        inside: &train_inside,
+        outside: &train_outside,
+    };
+    let held_loss = |pair: &FusedDecoderPair,
+                     workspace: &mut FusedWorkspace,
+                     latents: &Latents|
+     -> Result<f32, OptimiseError> {
+        let Some(held) = &held_out else {
+            return Ok(f32::NAN);
+        };
+        let fractured = pair.occupancy(workspace, latents, &held.points, Part::Fractured)?;
+        let restoration = pair.occupancy(workspace, latents, &held.points, Part::Restoration)?;
+        Ok(held.loss(&fractured, &restoration))
+    };
+    let mut plateau = Plateau::new(held_loss(&pair, &mut workspace, latents)?, config.patience);
+    let mut best: Option<(FusedDecoderPair, Vec<f32>)> = None;
     let complete_dim = latents.complete.len();
     let mut codes = latents.concatenated();
     let mut code_gradient = vec![0.0f32; codes.len()];
@@ -263,6 +475,21 @@ fn ttt_fused(
         if !progress(step + 1, config.steps, report.total) {
             return Err(OptimiseError::Cancelled);
         }
+        if held_out.is_some() && is_check_step(config, step) {
+            let current = Latents::from_concatenated(codes.clone(), complete_dim);
+            if plateau.improved(held_loss(&pair, &mut workspace, &current)?) {
+                best = Some((pair.clone(), codes.clone()));
+            } else if plateau.exhausted() {
+                break;
+            }
+        }
+    }
+    if held_out.is_some() {
+        let Some((best_pair, best_codes)) = best else {
+            return Ok((model.clone(), latents.clone()));
+        };
+        pair = best_pair;
+        codes = best_codes;
     }
     let decoder = pair.to_decoder(&model.device(), None)?;
     Ok((decoder, Latents::from_concatenated(codes, complete_dim)))
@@ -384,5 +611,62 @@ mod tests {
             ),
             Err(OptimiseError::Model(DecoderError::NoBreakNetwork(_)))
         ));
+    }
+
+    #[test]
+    fn the_plateau_stops_after_patience_checks_without_a_new_best() {
+        let mut plateau = Plateau::new(1.0, 2);
+        assert!(plateau.improved(0.9));
+        assert!(!plateau.improved(0.95));
+        assert!(!plateau.exhausted());
+        assert!(!plateau.improved(f32::NAN));
+        assert!(plateau.exhausted());
+        assert!(plateau.improved(0.5));
+        assert!(!plateau.exhausted());
+    }
+
+    #[test]
+    fn the_stopping_rule_never_raises_the_held_back_loss() {
+        let (model, _) = trained_tiny();
+        let observed = observed_sphere();
+        let fitted = fit_latents(model, &observed, &quick_fit(), &mut |_, _, _| true).unwrap();
+        // A rate far too high for these networks: training soon makes things worse.
+        let config = TttConfig {
+            steps: 150,
+            peak_lr: 5e-2,
+            cosine_start_lr: 5e-2,
+            final_lr: 1e-2,
+            holdout_fraction: 0.2,
+            check_every: 5,
+            patience: 2,
+            ..quick_ttt()
+        };
+        let mut steps = 0;
+        let (adapted, latents) =
+            test_time_train(model, &fitted, &observed, &config, &mut |_, _, _| {
+                steps += 1;
+                true
+            })
+            .unwrap();
+        let pseudo = pseudo_restoration(model, &fitted, &observed, 0.5).unwrap();
+        let (inside, outside) = observed.split().unwrap();
+        let sides = Sides {
+            observed: &observed,
+            inside: &inside,
+            outside: &outside,
+        };
+        let held = HeldOut::split(sides, &pseudo, &config).2.unwrap();
+        let loss = |decoder: &ShapeDecoder, codes: &Latents| {
+            let f = decoder
+                .occupancy(codes, &held.points, Part::Fractured)
+                .unwrap();
+            let r = decoder
+                .occupancy(codes, &held.points, Part::Restoration)
+                .unwrap();
+            held.loss(&f, &r)
+        };
+        let (before, after) = (loss(model, &fitted), loss(&adapted, &latents));
+        assert!(after <= before + 1e-4, "held-back loss {before} → {after}");
+        assert!(steps <= 150, "{steps} steps");
     }
 }
