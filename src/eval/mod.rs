@@ -30,6 +30,7 @@
 
 mod baseline;
 mod curves;
+mod meshes;
 mod methods;
 mod report;
 
@@ -45,11 +46,12 @@ use crate::data::dataset::{DatasetError, TEST_SEED_OFFSET, fracture_seed, make_t
 use crate::data::fracture::{FractureConfig, PartMeshes, mix_seed};
 use crate::data::shapes::ShapeClass;
 use crate::geometry::Mesh;
-use crate::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, chamfer};
+use crate::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, JoinReport, chamfer, join_report};
 use crate::restore::job::{JobError, Progress, ProgressFn, RestoreOptions};
 
 pub use baseline::difference_mesh;
 pub use curves::{CURVES_HEIGHT, CURVES_WIDTH, write_curves_png};
+pub use meshes::{MeshObject, make_mesh_object, parse_manifest, parse_signed_axis, upright_unit};
 pub use methods::{CLASS_PLACEHOLDER, EvalMethod, MethodSource, ModelKind, ModelMethod};
 pub use report::{
     Aggregate, CSV_FILE, CURVES_FILE, FloorAggregate, MARKDOWN_FILE, ReportFiles, Stats,
@@ -62,6 +64,9 @@ pub const DENSE_CHAMFER_SAMPLES: usize = 30_000;
 /// Labelled samples asked of the fracture tool per test object: the evaluation samples the
 /// fractured mesh itself, so the tool's sample set is not used and is kept tiny.
 const FRACTURE_SAMPLES: usize = 16;
+
+/// Sample points of each estimate of the join metrics.
+const JOIN_SAMPLES: usize = 10_000;
 
 /// Stream of [`mix_seed`] giving an object's metric seed.
 const METRIC_SEED_STREAM: u64 = 0x00e7_a100;
@@ -183,6 +188,9 @@ pub struct EvalConfig {
     pub dense_samples: usize,
     /// Seed of the surface samples of the metrics.
     pub metric_seed: u64,
+    /// Test objects from mesh files instead of procedural shapes (`objects_per_class` and
+    /// `base_seed` are then unused): the root directory and the objects under it.
+    pub meshes: Option<(PathBuf, Vec<MeshObject>)>,
 }
 
 impl Default for EvalConfig {
@@ -196,6 +204,7 @@ impl Default for EvalConfig {
             table_samples: DEFAULT_CHAMFER_SAMPLES,
             dense_samples: DENSE_CHAMFER_SAMPLES,
             metric_seed: 0,
+            meshes: None,
         }
     }
 }
@@ -206,6 +215,9 @@ impl EvalConfig {
         let bad = |what: &str| Err(EvalError::InvalidConfig(what.into()));
         if self.classes.is_empty() || self.datasets.is_empty() || self.objects_per_class == 0 {
             return bad("at least one class, one data set and one object per class are needed");
+        }
+        if self.meshes.is_some() && self.classes.iter().all(|&c| self.objects_of(c) == 0) {
+            return bad("no mesh object belongs to a listed class");
         }
         if self.base_seed >= 1 << 32 || self.objects_per_class >= 1 << 32 {
             return bad("base_seed and objects_per_class must be below 2^32");
@@ -222,8 +234,40 @@ impl EvalConfig {
         Ok(())
     }
 
-    /// Shape seeds of the test objects, in object order.
+    /// Test objects of `class` per data set.
+    pub fn objects_of(&self, class: ShapeClass) -> usize {
+        match &self.meshes {
+            Some((_, objects)) => objects.iter().filter(|o| o.class == class).count(),
+            None => self.objects_per_class,
+        }
+    }
+
+    /// Test object `index` of `class` for `dataset`, procedural or from a mesh file.
+    pub fn make_object(
+        &self,
+        dataset: EvalDataset,
+        class: ShapeClass,
+        index: usize,
+    ) -> Result<TestObject, String> {
+        match &self.meshes {
+            Some((root, objects)) => {
+                let object = objects
+                    .iter()
+                    .filter(|o| o.class == class)
+                    .nth(index)
+                    .ok_or_else(|| format!("no mesh object {index} of class {class}"))?;
+                make_mesh_object(root, object, dataset, index, &self.fracture)
+            }
+            None => make_test_object(self, dataset, class, index).map_err(|e| e.to_string()),
+        }
+    }
+
+    /// Shape seeds of the procedural test objects, in object order (empty for mesh objects,
+    /// which no model was trained on).
     pub fn test_seeds(&self) -> std::ops::Range<u64> {
+        if self.meshes.is_some() {
+            return 0..0;
+        }
         let first = test_shape_seed(self.base_seed, 0);
         first..first + self.objects_per_class as u64
     }
@@ -382,6 +426,8 @@ pub struct ObjectRow {
     pub complete: Option<PartScore>,
     /// Scores of the predicted restoration.
     pub restoration: Option<PartScore>,
+    /// How the predicted restoration joins F ([`join_report`]), when there is one.
+    pub join: Option<JoinReport>,
     /// The object's sampling floors (`None` when the object could not be made).
     pub floors: Option<Floors>,
     /// Wall-clock seconds of the restore, extraction included (for two methods sharing one
@@ -466,7 +512,12 @@ pub fn evaluate(
         }
     }
     let mut rows = Vec::new();
-    let objects_total = config.datasets.len() * config.classes.len() * config.objects_per_class;
+    let objects_total: usize = config.datasets.len()
+        * config
+            .classes
+            .iter()
+            .map(|&c| config.objects_of(c))
+            .sum::<usize>();
     let mut objects_done = 0;
     let seeds = config.test_seeds();
     let mut descriptions: Vec<Vec<String>> = vec![Vec::new(); methods.len()];
@@ -476,7 +527,7 @@ pub fn evaluate(
             lines.push(format!("{class}: {description}"));
         }
         for &dataset in &config.datasets {
-            for index in 0..config.objects_per_class {
+            for index in 0..config.objects_of(class) {
                 let mut report = |stage: EvalStage<'_>| {
                     progress(&EvalProgress {
                         objects_done,
@@ -490,7 +541,7 @@ pub fn evaluate(
                 if !report(EvalStage::Preparing) {
                     return Err(EvalError::Cancelled);
                 }
-                let object = make_test_object(config, dataset, class, index);
+                let object = config.make_object(dataset, class, index);
                 let object_rows = match object {
                     Ok(object) => evaluate_object(
                         config,
@@ -517,6 +568,7 @@ pub fn evaluate(
                                 )),
                                 complete: None,
                                 restoration: None,
+                                join: None,
                                 floors: None,
                                 seconds: 0.0,
                             })
@@ -608,6 +660,7 @@ fn evaluate_object(
             status: RowStatus::Ok,
             complete: None,
             restoration: None,
+            join: None,
             floors: Some(floors),
             seconds: 0.0,
         };
@@ -639,6 +692,16 @@ fn evaluate_object(
                     [seeds.restoration, seeds.restoration_dense],
                     &mut problems,
                 );
+                if let Ok(restoration) = &prediction.restoration {
+                    row.join = join_report(
+                        restoration,
+                        &object.meshes.fractured,
+                        &object.meshes.restoration,
+                        JOIN_SAMPLES,
+                        seeds.restoration,
+                    )
+                    .ok();
+                }
                 if !problems.is_empty() {
                     row.status = RowStatus::Failed(problems.join("; "));
                 }

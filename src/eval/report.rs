@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use super::{EvalDataset, EvalError, EvalReport, ObjectRow, PartScore, RowStatus};
 use crate::data::shapes::ShapeClass;
+use crate::geometry::metrics::{ARTEFACT_RADIUS, INTERFACE_EPSILON, JoinReport};
 
 /// Name of the Markdown tables in an output directory.
 pub const MARKDOWN_FILE: &str = "eval.md";
@@ -76,6 +77,16 @@ pub struct Aggregate {
     pub complete_normals: Stats,
     /// Normal consistency of R (dense).
     pub restoration_normals: Stats,
+    /// vol(R ∩ F) / vol(R) of the predicted restorations.
+    pub overlap: Stats,
+    /// Mean distance of the true break interface to the predicted R.
+    pub interface_mean: Stats,
+    /// 95th percentile of the same distances.
+    pub interface_p95: Stats,
+    /// Share of F's outer surface with predicted R within the artefact radius.
+    pub artefact: Stats,
+    /// Restorations that are one watertight piece, of those measured.
+    pub one_watertight_piece: (usize, usize),
 }
 
 /// The sampling floors over a set of objects.
@@ -161,6 +172,17 @@ impl EvalReport {
             restoration_dense: part(restoration, |s| s.chamfer_dense),
             complete_normals: part(complete, |s| s.normal_consistency),
             restoration_normals: part(restoration, |s| s.normal_consistency),
+            overlap: join(&rows, |j| j.overlap),
+            interface_mean: join(&rows, |j| j.interface_mean),
+            interface_p95: join(&rows, |j| j.interface_p95),
+            artefact: join(&rows, |j| j.artefact_score),
+            one_watertight_piece: (
+                rows.iter()
+                    .filter_map(|r| r.join)
+                    .filter(|j| j.pieces == 1 && j.watertight)
+                    .count(),
+                rows.iter().filter(|r| r.join.is_some()).count(),
+            ),
         }
     }
 
@@ -201,19 +223,35 @@ impl EvalReport {
         let _ = writeln!(
             out,
             "Chamfer distance (CD) ×1e-4: squared nearest-neighbour distances between surface \
-             samples, the mean in each direction, both directions summed (METHOD.md §7), in the \
-             shape's frame (complete shape's longest side 1). {} test objects per class and data \
-             set (shape seeds {}..{}). A failed restore or part counts in \"failed\" and is left \
-             out of the means and medians of that part; the curves count it as never below any \
-             error. The sampling floor is the ground truth against an independent resampling of \
-             itself with the same seeds: no method can score below it.\n",
-            config.objects_per_class,
-            config.test_seeds().start,
-            config.test_seeds().end,
+             samples, the mean in each direction, both directions summed, in the shape's frame \
+             (complete shape's longest side 1). {} A failed restore or part counts in \"failed\" \
+             and is left out of the means and medians of that part; the curves count it as never \
+             below any error. The sampling floor is the ground truth against an independent \
+             resampling of itself with the same seeds: no method can score below it.\n",
+            match &config.meshes {
+                Some((_, objects)) => format!(
+                    "{} mesh objects ({}), each stood up, normalised and broken by the fracture \
+                     tool for each data set.",
+                    objects.len(),
+                    objects
+                        .iter()
+                        .map(|o| o.path.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+                None => format!(
+                    "{} test objects per class and data set (shape seeds {}..{}).",
+                    config.objects_per_class,
+                    config.test_seeds().start,
+                    config.test_seeds().end
+                ),
+            }
         );
         for &dataset in &config.datasets {
             self.markdown_table(&mut out, dataset, false);
             self.markdown_table(&mut out, dataset, true);
+            self.markdown_join_table(&mut out, dataset);
+            self.markdown_pairs(&mut out, dataset);
         }
         let _ = writeln!(out, "## Methods\n");
         for (label, lines) in &self.methods {
@@ -280,13 +318,7 @@ impl EvalReport {
             rule.push_str("---:|---:|");
         }
         let _ = writeln!(out, "{header}\n{rule}");
-        let classes: Vec<Option<ShapeClass>> = config
-            .classes
-            .iter()
-            .map(|&c| Some(c))
-            .chain(std::iter::once(None))
-            .collect();
-        for class in classes {
+        for class in self.table_classes() {
             let class_name = class.map_or("all".to_string(), |c| c.to_string());
             for (label, _) in &self.methods {
                 let a = self.aggregate(dataset, class, label);
@@ -330,6 +362,92 @@ impl EvalReport {
         out.push('\n');
     }
 
+    fn markdown_join_table(&self, out: &mut String, dataset: EvalDataset) {
+        let _ = writeln!(
+            out,
+            "## {dataset}: how the restoration joins F\n\n\
+             Overlap: vol(R ∩ F) / vol(R) in %. Interface: distance from the true break interface \
+             (true R's surface within {INTERFACE_EPSILON} of F) to the predicted R's surface, in % \
+             of the longest side, mean and 95th percentile. Artefacts: share of F's outer surface \
+             with predicted R within {ARTEFACT_RADIUS}, in %. Means (medians in parentheses) over \
+             the restorations that were extracted.\n"
+        );
+        let _ = writeln!(
+            out,
+            "| class | method | overlap % | interface mean % | interface p95 % | artefacts % | one watertight piece |\n|---|---|---:|---:|---:|---:|---:|"
+        );
+        let classes = self.table_classes();
+        for class in classes {
+            let class_name = class.map_or("all".to_string(), |c| c.to_string());
+            for (label, _) in &self.methods {
+                let a = self.aggregate(dataset, class, label);
+                if a.one_watertight_piece.1 == 0 {
+                    continue;
+                }
+                let cell = |s: Stats| format!("{} ({})", percent(s.mean), percent(s.median));
+                let _ = writeln!(
+                    out,
+                    "| {class_name} | {label} | {} | {} | {} | {} | {} of {} |",
+                    cell(a.overlap),
+                    cell(a.interface_mean),
+                    cell(a.interface_p95),
+                    cell(a.artefact),
+                    a.one_watertight_piece.0,
+                    a.one_watertight_piece.1
+                );
+            }
+        }
+        out.push('\n');
+    }
+
+    /// Per pair of methods that ran on the same objects, on how many objects the later one's
+    /// restoration CD is lower than the earlier one's (e.g. w/ TTT against w/o).
+    fn markdown_pairs(&self, out: &mut String, dataset: EvalDataset) {
+        let labels = self.method_labels();
+        let mut lines = Vec::new();
+        for (i, first) in labels.iter().enumerate() {
+            for second in &labels[i + 1..] {
+                let mut better = 0;
+                let mut compared = 0;
+                for a in self.rows_of(dataset, None, Some(first)) {
+                    let b = self
+                        .rows_of(dataset, None, Some(second))
+                        .find(|b| b.class == a.class && b.index == a.index);
+                    let (Some(ra), Some(rb)) = (a.restoration, b.and_then(|b| b.restoration))
+                    else {
+                        continue;
+                    };
+                    compared += 1;
+                    better += usize::from(rb.chamfer < ra.chamfer);
+                }
+                if compared > 0 {
+                    lines.push(format!(
+                        "- {second} has a lower restoration CD than {first} on {better} of \
+                         {compared} objects ({:.0} %)",
+                        100.0 * better as f64 / compared as f64
+                    ));
+                }
+            }
+        }
+        if !lines.is_empty() {
+            let _ = writeln!(
+                out,
+                "## {dataset}: object by object\n\n{}\n",
+                lines.join("\n")
+            );
+        }
+    }
+
+    /// The classes of the tables, then `None` for all of them.
+    fn table_classes(&self) -> Vec<Option<ShapeClass>> {
+        self.config
+            .classes
+            .iter()
+            .map(|&c| Some(c))
+            .chain(std::iter::once(None))
+            .collect()
+    }
+
     /// One CSV row per object and method, Chamfer distances ×1e-4, with a header line.
     pub fn csv(&self) -> String {
         let mut out = String::from(
@@ -337,7 +455,8 @@ impl EvalReport {
              table_samples,dense_samples,cd_complete_e4,cd_restoration_e4,cd_complete_dense_e4,\
              cd_restoration_dense_e4,nc_complete,nc_restoration,floor_complete_e4,\
              floor_restoration_e4,floor_complete_dense_e4,floor_restoration_dense_e4,floor_nc_complete,\
-             floor_nc_restoration,seconds\n",
+             floor_nc_restoration,seconds,overlap,interface_mean,interface_p95,artefact_score,\
+             pieces,watertight\n",
         );
         for r in &self.rows {
             let score = |s: Option<PartScore>, pick: fn(&PartScore) -> f64, scale: f64| {
@@ -374,6 +493,12 @@ impl EvalReport {
                 r.floors
                     .map_or(String::new(), |f| number(f.restoration_normals)),
                 format!("{:.3}", r.seconds),
+                r.join.map_or(String::new(), |j| number(j.overlap)),
+                r.join.map_or(String::new(), |j| number(j.interface_mean)),
+                r.join.map_or(String::new(), |j| number(j.interface_p95)),
+                r.join.map_or(String::new(), |j| number(j.artefact_score)),
+                r.join.map_or(String::new(), |j| j.pieces.to_string()),
+                r.join.map_or(String::new(), |j| j.watertight.to_string()),
             ];
             let line: Vec<String> = fields.iter().map(|f| csv_field(f)).collect();
             out.push_str(&line.join(","));
@@ -404,6 +529,20 @@ pub fn write_report(report: &EvalReport, dir: &Path) -> Result<ReportFiles, Eval
         super::CURVES_HEIGHT,
     )?;
     Ok(files)
+}
+
+/// Stats of one join metric over the rows that have one.
+fn join(rows: &[&ObjectRow], pick: fn(&JoinReport) -> f64) -> Stats {
+    Stats::of(rows.iter().filter_map(|r| r.join.as_ref()).map(pick))
+}
+
+/// A share as a percentage for a table cell ("–" for none).
+fn percent(value: f64) -> String {
+    if value.is_nan() {
+        "–".into()
+    } else {
+        format!("{:.2}", 100.0 * value)
+    }
 }
 
 /// A Chamfer distance ×1e-4 for a table cell ("–" for none).

@@ -75,6 +75,7 @@ fn quick_config() -> EvalConfig {
         // a k-d tree search far from the data per point.
         dense_samples: 12_000,
         metric_seed: 11,
+        meshes: None,
     }
 }
 
@@ -199,8 +200,14 @@ fn an_evaluation_runs_every_method_and_writes_tables_csv_and_curves() {
             .unwrap()
     };
     for dataset in EvalDataset::ALL {
-        // The perfect prediction scores exactly the floor.
+        // The perfect prediction scores exactly the floor, and joins F perfectly.
         let perfect = row(dataset, "ground truth");
+        let join = perfect.join.unwrap();
+        assert!(
+            join.overlap < 0.01 && join.interface_mean < 3e-3,
+            "{join:?}"
+        );
+        assert!(join.artefact_score < 0.05 && join.pieces >= 1, "{join:?}");
         let floors = perfect.floors.unwrap();
         let (c, r) = (perfect.complete.unwrap(), perfect.restoration.unwrap());
         assert_eq!(perfect.status, RowStatus::Ok);
@@ -418,4 +425,44 @@ fn statistics_and_curves_count_what_they_should() {
             .windows(2)
             .all(|w| w[0].0 <= w[1].0 && w[0].1 <= w[1].1)
     );
+}
+
+#[test]
+fn real_meshes_from_a_manifest_are_stood_up_broken_and_scored() {
+    let root = Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/real-meshes"
+    ));
+    if !root.join("Mug/m504.obj").exists() {
+        eprintln!(
+            "skipped: {} is absent (the shared data is not part of a clone)",
+            root.display()
+        );
+        return;
+    }
+    let objects = parse_manifest("file,class,up\nMug/m504.obj,mug,y\n").unwrap();
+    let config = EvalConfig {
+        datasets: vec![EvalDataset::One],
+        meshes: Some((root.to_path_buf(), objects)),
+        ..quick_config()
+    };
+    assert_eq!(config.objects_of(ShapeClass::Mug), 1);
+    assert_eq!(config.objects_of(ShapeClass::Vase), 0);
+    let object = config
+        .make_object(EvalDataset::One, ShapeClass::Mug, 0)
+        .unwrap();
+    let extent = object.meshes.complete.bbox().extent();
+    assert!((extent.max_element() - 1.0).abs() < 0.05, "{extent}");
+    let mut methods = vec![EvalMethod::custom(
+        "ground truth",
+        Box::new(Oracle {
+            objects: VecDeque::from([object]),
+        }),
+    )];
+    let report = evaluate(&config, &mut methods, &mut |_| true).unwrap();
+    assert_eq!(report.rows.len(), 1);
+    assert_eq!(report.rows[0].status, RowStatus::Ok);
+    assert!(report.rows[0].join.unwrap().overlap < 0.01);
+    assert!(report.markdown().contains("1 mesh objects (Mug/m504.obj)"));
+    assert!(report.markdown().contains("how the restoration joins F"));
 }

@@ -11,8 +11,10 @@ use rayon::prelude::*;
 use thiserror::Error;
 
 use super::Mesh;
+use super::Occupancy;
 use super::mesh::MeshError;
-use super::sampling::{SurfaceSample, sample_surface};
+use super::sampling::{SurfaceSample, sample_box, sample_surface};
+use super::winding::WindingNumber;
 
 /// Surface samples per mesh in the paper's evaluation tables.
 pub const DEFAULT_CHAMFER_SAMPLES: usize = 2000;
@@ -23,7 +25,7 @@ pub enum MetricsError {
     /// A mesh's arrays are not a valid triangle mesh.
     #[error("mesh {which} is invalid: {source}")]
     InvalidMesh {
-        /// Which argument: "a" or "b".
+        /// Which argument: "a", "b" or (for a join report's truth) "c".
         which: &'static str,
         /// What is wrong with it.
         source: MeshError,
@@ -31,7 +33,7 @@ pub enum MetricsError {
     /// A mesh has no triangles or no area, so it has no surface to sample.
     #[error("mesh {which} has no surface to sample")]
     EmptySurface {
-        /// Which argument: "a" or "b".
+        /// Which argument: "a", "b" or (for a join report's truth) "c".
         which: &'static str,
     },
     /// Zero samples were requested.
@@ -138,6 +140,120 @@ pub fn chamfer(
         b_to_a,
         normal_consistency: 0.5 * (normals_ab + normals_ba),
         samples,
+    })
+}
+
+/// Distance (in the frame's units; the shape's longest side is 1 in evaluations) within which a
+/// point of the true restoration's surface lies on the break interface with F.
+pub const INTERFACE_EPSILON: f32 = 0.01;
+
+/// Distance within which a predicted restoration's surface counts as touching a point of F's
+/// outer (non-fracture) surface: MendNet's `connected_artifacts` radius.
+pub const ARTEFACT_RADIUS: f32 = 0.02;
+
+/// How a predicted restoration joins the fractured part F it was predicted for (all distances
+/// in the meshes' frame).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct JoinReport {
+    /// vol(R_pred ∩ F) / vol(R_pred), estimated with uniform points in R_pred's bounding box
+    /// (NaN when none of them falls inside R_pred).
+    pub overlap: f64,
+    /// Mean distance from points of the true break interface (points of R's true surface
+    /// within [`INTERFACE_EPSILON`] of F) to R_pred's surface; NaN without interface points.
+    pub interface_mean: f64,
+    /// The 95th percentile of the same distances.
+    pub interface_p95: f64,
+    /// Share of F's non-fracture surface points (farther than [`INTERFACE_EPSILON`] from the
+    /// true R) that have R_pred's surface within [`ARTEFACT_RADIUS`].
+    pub artefact_score: f64,
+    /// Connected pieces of R_pred.
+    pub pieces: usize,
+    /// R_pred is closed and consistently oriented.
+    pub watertight: bool,
+}
+
+/// Measures how `predicted` (a restoration) joins `fractured`, with the true restoration
+/// `truth` defining the break interface: overlap with F, interface fit, artefacts and
+/// topology ([`JoinReport`]). `samples` points are drawn for each estimate (at least 1000 are
+/// sensible), from streams derived from `seed`.
+pub fn join_report(
+    predicted: &Mesh,
+    fractured: &Mesh,
+    truth: &Mesh,
+    samples: usize,
+    seed: u64,
+) -> Result<JoinReport, MetricsError> {
+    if samples == 0 {
+        return Err(MetricsError::NoSamples);
+    }
+    for (mesh, which) in [(predicted, "a"), (fractured, "b"), (truth, "c")] {
+        mesh.validate()
+            .map_err(|source| MetricsError::InvalidMesh { which, source })?;
+        if mesh.is_empty() {
+            return Err(MetricsError::EmptySurface { which });
+        }
+    }
+    let predicted_solid = WindingNumber::new(predicted);
+    let fractured_solid = WindingNumber::new(fractured);
+    let truth_solid = WindingNumber::new(truth);
+
+    // Overlap: points in R_pred's box, those inside R_pred, and of those the ones inside F.
+    let in_box = sample_box(predicted.bbox(), 4 * samples, derived_seed(seed, 10));
+    let inside_predicted = predicted_solid.contains_batch(&in_box);
+    let inside_points: Vec<Vec3> = in_box
+        .iter()
+        .zip(&inside_predicted)
+        .filter(|(_, inside)| **inside)
+        .map(|(p, _)| *p)
+        .collect();
+    let overlap = if inside_points.is_empty() {
+        f64::NAN
+    } else {
+        let in_f = fractured_solid.contains_batch(&inside_points);
+        in_f.iter().filter(|&&b| b).count() as f64 / inside_points.len() as f64
+    };
+
+    // Interface fit: true interface points to R_pred's surface.
+    let truth_points: Vec<Vec3> = sample_surface(truth, samples, derived_seed(seed, 11))
+        .iter()
+        .map(|s| s.position)
+        .collect();
+    let mut interface: Vec<f64> = truth_points
+        .par_iter()
+        .filter(|&&p| fractured_solid.closest_point(p).1 <= INTERFACE_EPSILON)
+        .map(|&p| f64::from(predicted_solid.closest_point(p).1))
+        .collect();
+    interface.sort_by(f64::total_cmp);
+    let (interface_mean, interface_p95) = if interface.is_empty() {
+        (f64::NAN, f64::NAN)
+    } else {
+        let p95 = interface[((interface.len() as f64 * 0.95) as usize).min(interface.len() - 1)];
+        (mean(interface.iter().copied()), p95)
+    };
+
+    // Artefacts: F's outer surface points with R_pred close by.
+    let f_points: Vec<Vec3> = sample_surface(fractured, samples, derived_seed(seed, 12))
+        .iter()
+        .map(|s| s.position)
+        .collect();
+    let outer: Vec<bool> = f_points
+        .par_iter()
+        .filter(|&&p| truth_solid.closest_point(p).1 > INTERFACE_EPSILON)
+        .map(|&p| predicted_solid.closest_point(p).1 <= ARTEFACT_RADIUS)
+        .collect();
+    let artefact_score = if outer.is_empty() {
+        0.0
+    } else {
+        outer.iter().filter(|&&b| b).count() as f64 / outer.len() as f64
+    };
+    let topology = predicted.topology();
+    Ok(JoinReport {
+        overlap,
+        interface_mean,
+        interface_p95,
+        artefact_score,
+        pieces: topology.components,
+        watertight: topology.is_watertight(),
     })
 }
 
@@ -484,5 +600,59 @@ mod tests {
         assert_eq!(occupancy_iou(&[], &[]), 1.0);
         assert_eq!(occupancy_iou(&[true], &[false]), 0.0);
         assert!(occupancy_iou(&[true], &[true, true]).is_nan());
+    }
+
+    /// A sphere of radius 0.4 split by the plane x = 0.15: F (x ≤ 0.15) and R (the cap), both
+    /// closed meshes (the cut vertices flattened onto the plane).
+    fn split_sphere() -> (Mesh, Mesh) {
+        let sphere = Mesh::icosphere(Vec3::ZERO, 0.4, 4);
+        let cut = 0.15;
+        let part = |keep_below: bool| Mesh {
+            positions: sphere
+                .positions
+                .iter()
+                .map(|&[x, y, z]| {
+                    let x = if keep_below { x.min(cut) } else { x.max(cut) };
+                    [x, y, z]
+                })
+                .collect(),
+            triangles: sphere.triangles.clone(),
+        };
+        (part(true), part(false))
+    }
+
+    #[test]
+    fn join_report_of_the_true_part_and_of_a_shifted_one() {
+        let (fractured, restoration) = split_sphere();
+        let exact = join_report(&restoration, &fractured, &restoration, 4000, 1).unwrap();
+        assert!(exact.overlap < 0.01, "{exact:?}");
+        assert!(exact.interface_mean < 1e-3, "{exact:?}");
+        assert!(exact.interface_p95 < 2e-3, "{exact:?}");
+        assert!(exact.artefact_score < 0.05, "{exact:?}");
+        assert_eq!(exact.pieces, 1);
+        // Pushed 0.05 into F: a large overlap, and the interface is 0.05 away.
+        let shifted = restoration.mapped(|p| p - Vec3::new(0.05, 0.0, 0.0));
+        let moved = join_report(&shifted, &fractured, &restoration, 4000, 1).unwrap();
+        assert!(moved.overlap > 0.2, "{moved:?}");
+        // The flat face is 0.05 away; interface points on the cap's rim are nearer.
+        assert!(
+            moved.interface_mean > 0.025 && moved.interface_mean <= 0.051,
+            "{moved:?}"
+        );
+        assert!((moved.interface_p95 - 0.05).abs() < 0.005, "{moved:?}");
+        assert!(moved.artefact_score > exact.artefact_score, "{moved:?}");
+        // An extra piece far away counts as one more piece.
+        let mut two = restoration.clone();
+        two.append(&Mesh::icosphere(Vec3::new(-0.8, 0.0, 0.0), 0.05, 1));
+        assert_eq!(
+            join_report(&two, &fractured, &restoration, 1000, 1)
+                .unwrap()
+                .pieces,
+            2
+        );
+        assert!(matches!(
+            join_report(&Mesh::default(), &fractured, &restoration, 1000, 1),
+            Err(MetricsError::EmptySurface { .. })
+        ));
     }
 }
