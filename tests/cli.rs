@@ -120,3 +120,67 @@ fn bad_input_gives_a_message_not_a_crash() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("mug"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The main job at a small grid, in millimetres: the restoration is one watertight piece that
+/// stays out of the fractured part, and (where PrusaSlicer is installed) slices to G-code.
+#[test]
+fn a_restoration_in_millimetres_joins_f_and_slices() {
+    let dir = scratch("print");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let example = root.join("examples/mug");
+    // The example is in a unit frame; a user's part is in millimetres (80 mm tall mug).
+    let scale = |name: &str| {
+        let mesh = shapemend::geometry::io::read_mesh(&example.join(name)).unwrap();
+        let scaled = mesh.mapped(|p| p * 80.0);
+        let path = dir.join(name);
+        shapemend::geometry::io::write_mesh(&scaled, &path, None).unwrap();
+        path
+    };
+    let fractured = scale("fractured.stl");
+    let truth = scale("restoration.stl");
+    let restoration = dir.join("restoration.stl");
+    shapemend(&[
+        "restore",
+        "--model",
+        s(&root.join("models/mug.smm")),
+        s(&fractured),
+        "-o",
+        s(&restoration),
+        "--ttt-iterations",
+        "20",
+        "--resolution",
+        "97",
+        "--clearance",
+        "-0.2",
+    ]);
+    let out = shapemend(&[
+        "join",
+        s(&restoration),
+        s(&fractured),
+        s(&truth),
+        "--samples",
+        "4000",
+    ]);
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["pieces"], 1, "{report}");
+    assert_eq!(report["watertight"], true, "{report}");
+    // With 0.2 mm of clearance the part stays out of F.
+    assert!(report["overlap"].as_f64().unwrap() < 0.005, "{report}");
+    let gcode = dir.join("restoration.gcode");
+    match Command::new("prusa-slicer")
+        .args(["--export-gcode", "--output", s(&gcode), s(&restoration)])
+        .output()
+    {
+        Err(_) => eprintln!("skipped the slicing check: prusa-slicer is not installed"),
+        Ok(out) => {
+            assert!(
+                out.status.success(),
+                "prusa-slicer failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let size = std::fs::metadata(&gcode).map(|m| m.len()).unwrap_or(0);
+            assert!(size > 1000, "G-code of {size} bytes");
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

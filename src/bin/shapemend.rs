@@ -14,15 +14,18 @@ use shapemend::bench::{self, DecoderBenchOptions, bench_decoder};
 use shapemend::data::dataset::{TrainingShape, VALIDATION_SEED_OFFSET, make_training_shape};
 use shapemend::data::fracture::{FractureConfig, fracture_mesh};
 use shapemend::data::shapes::{ProceduralShape, ShapeClass};
-use shapemend::eval::{EvalConfig, EvalDataset, EvalMethod, EvalProgress, evaluate, write_report};
+use shapemend::eval::{
+    EvalConfig, EvalDataset, EvalMethod, EvalProgress, evaluate, parse_manifest, write_report,
+};
 use shapemend::geometry::io::{MeshFormat, read_mesh, write_mesh};
-use shapemend::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, chamfer};
+use shapemend::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, chamfer, join_report};
 use shapemend::geometry::transform::UpAxis;
 use shapemend::model::decoder::{PRESET_NAMES, Part, ShapeDecoder, ShapeDecoderConfig};
 use shapemend::model::device::device_by_name;
 use shapemend::model::file::ModelFile;
 use shapemend::model::fused::Kernel;
 use shapemend::restore::job::{Progress, RestoreJob, RestoreOptions, Stage};
+use shapemend::restore::join::JoinConfig;
 use shapemend::train::{TrainConfig, TrainHooks, TrainProgress};
 
 #[derive(Parser)]
@@ -261,7 +264,7 @@ enum Command {
         #[arg(long)]
         resolution: Option<usize>,
         /// Offset of the restoration surface in input units (negative shrinks it to fit).
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         clearance: f32,
         /// The input's up axis: x, y or z.
         #[arg(long, default_value = "y", value_parser = parse_up)]
@@ -286,6 +289,25 @@ enum Command {
         /// Compute device: cpu, or gpu / gpu:N in a build with the `wgpu` feature.
         #[arg(long, default_value = "cpu", value_parser = device_by_name)]
         device: Device,
+        /// Take the networks' restoration o_C·(1 − o_B) as it is instead of joining it to the
+        /// fractured mesh (completion minus F, no slivers over F's skin).
+        #[arg(long)]
+        no_join: bool,
+        /// Keep every piece of the restoration, not only the largest.
+        #[arg(long)]
+        keep_pieces: bool,
+        /// Confine the joined part to the break network's restoration region dilated by this
+        /// shift of the break logit (e.g. 2.2: where o_B < 0.9); default: no confinement.
+        #[arg(long)]
+        join_margin: Option<f32>,
+        /// Thickness (model units, longest side 1) of the completion's overshoot over F's
+        /// skin that the join cuts away.
+        #[arg(long, default_value_t = shapemend::restore::join::DEFAULT_SLIVER)]
+        join_sliver: f32,
+        /// Run every test-time training step instead of stopping when the loss on held-back
+        /// samples stops falling.
+        #[arg(long)]
+        no_ttt_stop: bool,
     },
     /// Evaluate restoration methods on procedural test shapes (never trained on): Markdown
     /// tables, a CSV row per object and method, and cumulative error curves (PNG).
@@ -320,6 +342,19 @@ enum Command {
         /// Base seed of the test shapes (below 2^32).
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Test on mesh files instead of procedural shapes: a CSV manifest of `file,class,up`
+        /// lines (up: x, -x, y, -y, z or -z), files relative to `--mesh-root`.
+        #[arg(long)]
+        manifest: Option<PathBuf>,
+        /// Directory the manifest's files are relative to (default: the manifest's own).
+        #[arg(long)]
+        mesh_root: Option<PathBuf>,
+        /// Score the networks' restoration o_C·(1 − o_B) instead of the joined one.
+        #[arg(long)]
+        no_join: bool,
+        /// Confine the joined restoration by the break network (see `restore --join-margin`).
+        #[arg(long)]
+        join_margin: Option<f32>,
         /// Output directory (eval.md, eval.csv, eval-curves.png).
         #[arg(long)]
         out: PathBuf,
@@ -344,6 +379,22 @@ enum Command {
     Bench {
         #[command(subcommand)]
         what: BenchCommand,
+    },
+    /// How a restoration joins its fractured part, as one JSON object: overlap with F,
+    /// distance of the true break interface, artefacts near F's outer surface, pieces.
+    Join {
+        /// The predicted restoration.
+        restoration: PathBuf,
+        /// The fractured part it was predicted for.
+        fractured: PathBuf,
+        /// The true restoration (defines the break interface).
+        truth: PathBuf,
+        /// Sample points per estimate.
+        #[arg(long, default_value_t = 10_000)]
+        samples: usize,
+        /// Sampling seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
     /// Chamfer distance and normal consistency of two meshes, as one JSON object.
     Chamfer {
@@ -524,6 +575,11 @@ fn run(command: Command) -> CliResult {
             ttt_learning_rate,
             kernel,
             device,
+            no_join,
+            keep_pieces,
+            join_margin,
+            join_sliver,
+            no_ttt_stop,
         } => {
             let defaults = if reference {
                 RestoreOptions::reference()
@@ -544,6 +600,14 @@ fn run(command: Command) -> CliResult {
                 grid_resolution: resolution.unwrap_or(defaults.grid_resolution),
                 ttt_learning_rate: ttt_learning_rate.unwrap_or(defaults.ttt_learning_rate),
                 kernel,
+                join_fracture: !no_join,
+                keep_all_pieces: keep_pieces,
+                join: JoinConfig {
+                    sliver: join_sliver,
+                    break_margin: join_margin.filter(|m| m.is_finite()),
+                    ..JoinConfig::default()
+                },
+                ttt_early_stop: !no_ttt_stop,
                 ..defaults
             };
             restore(
@@ -566,13 +630,35 @@ fn run(command: Command) -> CliResult {
             ttt_iterations,
             resolution,
             seed,
+            manifest,
+            mesh_root,
+            no_join,
+            join_margin,
             out,
         } => {
+            let meshes = match manifest {
+                Some(path) => {
+                    let text = std::fs::read_to_string(&path)
+                        .map_err(|e| format!("{}: {e}", path.display()))?;
+                    let objects =
+                        parse_manifest(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+                    let root = mesh_root.unwrap_or_else(|| {
+                        path.parent().map(Path::to_path_buf).unwrap_or_default()
+                    });
+                    Some((root, objects))
+                }
+                None => None,
+            };
             let defaults = RestoreOptions::default();
             let options = RestoreOptions {
                 infer_iterations: iterations.unwrap_or(defaults.infer_iterations),
                 ttt_iterations: ttt_iterations.unwrap_or(defaults.ttt_iterations),
                 grid_resolution: resolution.unwrap_or(defaults.grid_resolution),
+                join_fracture: !no_join,
+                join: JoinConfig {
+                    break_margin: join_margin.filter(|m| m.is_finite()),
+                    ..defaults.join
+                },
                 ..defaults
             };
             let datasets = datasets
@@ -587,6 +673,7 @@ fn run(command: Command) -> CliResult {
                 datasets,
                 objects_per_class: objects,
                 base_seed: seed,
+                meshes,
                 ..EvalConfig::default()
             };
             let mut methods = EvalMethod::standard(
@@ -707,6 +794,23 @@ fn run(command: Command) -> CliResult {
                 println!();
                 print!("{}", bench::restore::markdown_table(&restores));
             }
+            Ok(())
+        }
+        Command::Join {
+            restoration,
+            fractured,
+            truth,
+            samples,
+            seed,
+        } => {
+            let report = join_report(
+                &read_mesh(&restoration)?,
+                &read_mesh(&fractured)?,
+                &read_mesh(&truth)?,
+                samples,
+                seed,
+            )?;
+            println!("{}", serde_json::to_string(&report)?);
             Ok(())
         }
         Command::Chamfer {
@@ -861,10 +965,11 @@ struct TrainData {
 fn validation_options(seed: u64) -> RestoreOptions {
     RestoreOptions {
         seed,
-        infer_iterations: 60,
+        infer_iterations: 100,
         ttt_iterations: 0,
         points_per_iteration: 2000,
-        grid_resolution: 40,
+        // 40 nodes (spacing 0.03) cannot resolve a vase's wall: 65 can.
+        grid_resolution: 65,
         sample_count: 20_000,
         ..RestoreOptions::default()
     }
@@ -874,10 +979,10 @@ fn validation_options(seed: u64) -> RestoreOptions {
 /// real distance of shapes inside the unit cube).
 const VALIDATION_FAILURE_CD: f64 = 1.0;
 
-/// Mean over `shapes` of CD(C) + CD(R) (2000 points, METHOD §7) after a latent fit to F alone;
-/// CD(C) alone for a model without a break network, which predicts no R.
-fn validation_score(model: &ShapeDecoder, shapes: &[TrainingShape], seed: u64) -> f64 {
-    let mut total = 0.0;
+/// Means over `shapes` of CD(C) and CD(R) (2000 points, METHOD §7) after a latent fit to F
+/// alone; CD(R) is 0 for a model without a break network, which predicts no R.
+fn validation_score(model: &ShapeDecoder, shapes: &[TrainingShape], seed: u64) -> (f64, f64) {
+    let mut totals = [0.0f64; 2];
     for shape in shapes {
         let mut parts = vec![(Part::Complete, &shape.meshes.complete)];
         if model.break_.is_some() {
@@ -888,18 +993,21 @@ fn validation_score(model: &ShapeDecoder, shapes: &[TrainingShape], seed: u64) -
         if job.set_fractured_mesh(&shape.meshes.fractured).is_err()
             || job.infer(&mut quiet).is_err()
         {
-            total += parts.len() as f64 * VALIDATION_FAILURE_CD;
+            for total in totals.iter_mut().take(parts.len()) {
+                *total += VALIDATION_FAILURE_CD;
+            }
             continue;
         }
-        for (part, truth) in parts {
-            total += job
+        for (total, (part, truth)) in totals.iter_mut().zip(parts) {
+            *total += job
                 .extract(part, &mut quiet)
                 .ok()
                 .and_then(|mesh| chamfer(&mesh, truth, DEFAULT_CHAMFER_SAMPLES, seed).ok())
                 .map_or(VALIDATION_FAILURE_CD, |report| report.chamfer);
         }
     }
-    total / shapes.len().max(1) as f64
+    let count = shapes.len().max(1) as f64;
+    (totals[0] / count, totals[1] / count)
 }
 
 /// Generates and fractures `count` shapes with seeds `first_seed + i`, in parallel.
@@ -972,15 +1080,19 @@ fn train(
     let score_name = if no_break { "CD(C)" } else { "CD(C)+CD(R)" };
     let mut best: Option<(usize, f64)> = None;
     let mut validate = |model: &ShapeDecoder, epoch: usize| {
-        let score = validation_score(model, &validation, data.seed);
+        let (complete, restoration) = validation_score(model, &validation, data.seed);
+        let score = complete + restoration;
         if best.is_none_or(|(_, b)| score < b) {
             best = Some((epoch, score));
         }
         say(
             &bar,
             format!(
-                "epoch {epoch}: validation {score_name} {:.2} ×1e-4",
-                score * 1e4
+                "epoch {epoch}: validation {score_name} {:.2} ×1e-4 (C {:.2}, R {:.2}; {:.0} s)",
+                score * 1e4,
+                complete * 1e4,
+                restoration * 1e4,
+                start.elapsed().as_secs_f64()
             ),
         );
         score
@@ -1021,7 +1133,12 @@ fn train(
 }
 
 fn eval(config: &EvalConfig, methods: &mut [EvalMethod], out: &Path) -> CliResult {
-    let objects = config.classes.len() * config.datasets.len() * config.objects_per_class;
+    let objects = config.datasets.len()
+        * config
+            .classes
+            .iter()
+            .map(|&c| config.objects_of(c))
+            .sum::<usize>();
     let bar = progress_bar(objects as u64, "eval");
     let report = evaluate(config, methods, &mut |p: &EvalProgress| {
         bar.set_position(p.objects_done as u64);
