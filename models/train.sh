@@ -1,30 +1,43 @@
 #!/usr/bin/env bash
-# Retrains the shipped models: bash models/train.sh [class ...]   (default: mug vase bottle table)
+# Retrains the shipped models: bash models/train.sh [class ...]   (default: mug vase bottle table chair)
 #   KIND=baseline bash models/train.sh ...   the DeepSDF-style baselines of `shapemend eval`
 #                                            (f alone, --no-break) as models/baseline-<class>.smm
-#   PRESET=cpu-wide OUT=target/train bash models/train.sh mug   the preset comparison of
-#                                            models/README.md (not shipped)
-# One process per class, one worker thread each (results are deterministic for a given thread
-# count), so four classes train side by side on two cores. Checkpoints and logs go to target/train/.
+#   PRESET=cpu-wide OUT=target/train bash models/train.sh mug   a preset comparison (not shipped)
+# Recipe (models/README.md): 256 procedural shapes per class with Dataset-1 fractures, 30k
+# labelled samples each, 8 shapes x 1024 points per step, Adam 1e-3 / 2e-3 halved every 40
+# epochs, 125 epochs (4000 steps, 33M labelled points), 5 validation shapes every 25 epochs.
+# One worker thread per class and two classes at a time (results are deterministic for a given
+# thread count): about 16 min per pair of classes on the 2-core machine. Checkpoints every 10
+# epochs and logs go to target/train/; a stopped run resumes with RESUME=1.
 set -euo pipefail
 bin=${SHAPEMEND:-target/release/shapemend}
 [ -x "$bin" ] || cargo build --release --bin shapemend
 mkdir -p target/train
-classes=${*:-mug vase bottle table}
+classes=(${*:-mug vase bottle table chair})
 kind=${KIND:-shipped}
 preset=${PRESET:-cpu}
 out=${OUT:-models}
+lanes=${LANES:-2}
 case "$kind" in
   shipped) extra=(); prefix="${PRESET:+$PRESET-}" ;;
   baseline) extra=(--no-break); prefix="baseline-${PRESET:+$PRESET-}" ;;
   *) echo "KIND must be shipped or baseline" >&2; exit 2 ;;
 esac
-for class in $classes; do
-  "$bin" train --class "$class" --preset "$preset" "${extra[@]}" --shapes 32 --epochs 240 --samples 100000 \
-    --shapes-per-batch 8 --points-per-shape 1024 --network-lr 1e-3 --code-lr 2e-3 --lr-halving 60 \
-    --validation-shapes 3 --validate-every 40 \
-    --checkpoint "target/train/$prefix$class.ckpt" --checkpoint-every 20 --threads 1 \
-    --out "$out/$prefix$class.smm" > "target/train/$prefix$class.log" 2>&1 &
+resume=()
+[ -n "${RESUME:-}" ] && resume=(--resume)
+train_one() {
+  local class=$1
+  "$bin" train --class "$class" --preset "$preset" "${extra[@]}" --shapes 256 --samples 30000 \
+    --epochs 125 --shapes-per-batch 8 --points-per-shape 1024 --network-lr 1e-3 --code-lr 2e-3 \
+    --lr-halving 40 --validation-shapes 5 --validate-every 25 \
+    --checkpoint "target/train/$prefix$class.ckpt" --checkpoint-every 10 --threads 1 "${resume[@]}" \
+    --out "$out/$prefix$class.smm" > "target/train/$prefix$class.log" 2>&1
+}
+running=0
+for class in "${classes[@]}"; do
+  train_one "$class" &
+  running=$((running + 1))
+  if [ "$running" -ge "$lanes" ]; then wait -n; running=$((running - 1)); fi
 done
 wait
-tail -n 3 target/train/*.log
+for class in "${classes[@]}"; do tail -n 1 "target/train/$prefix$class.log"; done

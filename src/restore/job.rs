@@ -633,12 +633,9 @@ impl<'m> RestoreJob<'m> {
             if let Some(error) = model_error.borrow_mut().take() {
                 return Err(JobError::Optimise(error));
             }
-            if part == Part::Restoration {
-                if clearance != 0.0 {
-                    let distance = frame.length_to_model(clearance);
-                    mesh =
-                        self.in_pool(|| offset_solid_mesh(&mesh, distance, offset_resolution))??;
-                }
+            if part == Part::Restoration && clearance != 0.0 {
+                let distance = frame.length_to_model(clearance);
+                mesh = self.in_pool(|| offset_solid_mesh(&mesh, distance, offset_resolution))??;
             }
             if mesh.is_empty() {
                 return Err(JobError::EmptyResult);
