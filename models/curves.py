@@ -1,0 +1,77 @@
+#!/usr/bin/env python3
+"""Learning curves of training runs, from their logs: CSV + PNG.
+
+    python3 models/curves.py OUT_PREFIX NAME=LOG [NAME=LOG ...]
+
+Reads the lines `shapemend train` prints ("epoch N: loss L (T s)" and "epoch N: validation
+... (C c, R r; T s)"), writes OUT_PREFIX.csv (run, epoch, step, seconds, loss, validation CD(C)
+and CD(R) x1e-4) and OUT_PREFIX.png (validation CD(C) and CD(R) against minutes). Steps are
+epochs x steps per epoch, given per run as NAME=LOG:STEPS_PER_EPOCH (default 32: 256 shapes,
+8 per step). Needs matplotlib.
+"""
+import csv
+import re
+import sys
+
+LOSS = re.compile(r"epoch (\d+): loss ([0-9.]+) \(([0-9.]+) s\)")
+VALIDATION = re.compile(
+    r"epoch (\d+): validation [^ ]+ ([0-9.]+) ×1e-4 \(C ([0-9.]+), R ([0-9.]+); ([0-9.]+) s\)"
+)
+
+
+def parse(path):
+    rows = {}
+    text = open(path, encoding="utf-8", errors="replace").read().replace("\r", "\n")
+    for line in text.split("\n"):
+        if m := VALIDATION.search(line):
+            epoch = int(m.group(1))
+            row = rows.setdefault(epoch, {})
+            row.update(val_c=float(m.group(3)), val_r=float(m.group(4)), seconds=float(m.group(5)))
+        elif m := LOSS.search(line):
+            epoch = int(m.group(1))
+            row = rows.setdefault(epoch, {})
+            row.update(loss=float(m.group(2)))
+            row.setdefault("seconds", float(m.group(3)))
+    return rows
+
+
+def main():
+    if len(sys.argv) < 3:
+        sys.exit(__doc__)
+    prefix = sys.argv[1]
+    runs = []
+    for spec in sys.argv[2:]:
+        name, _, rest = spec.partition("=")
+        path, _, steps = rest.partition(":")
+        runs.append((name, parse(path), int(steps or 32)))
+    with open(prefix + ".csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["run", "epoch", "step", "seconds", "loss", "val_cd_complete_e4", "val_cd_restoration_e4"])
+        for name, rows, steps in runs:
+            for epoch in sorted(rows):
+                r = rows[epoch]
+                w.writerow([name, epoch, epoch * steps, r.get("seconds", ""), r.get("loss", ""),
+                            r.get("val_c", ""), r.get("val_r", "")])
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for name, rows, _ in runs:
+        points = [(r["seconds"] / 60, r["val_c"], r["val_r"]) for _, r in sorted(rows.items()) if "val_c" in r]
+        if not points:
+            continue
+        minutes, c, rr = zip(*points)
+        axes[0].plot(minutes, c, marker="o", label=name)
+        axes[1].plot(minutes, rr, marker="o", label=name)
+    for ax, title in zip(axes, ["validation CD(C) ×1e-4", "validation CD(R) ×1e-4 (joined)"]):
+        ax.set_title(title)
+        ax.set_xlabel("minutes (1 thread)")
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(prefix + ".png", dpi=100)
+
+
+if __name__ == "__main__":
+    main()
