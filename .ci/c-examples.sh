@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # Builds every C/C++ example of examples-c/ against the installed header and library (shared via
-# pkg-config, and static), runs each under valgrind memcheck (zero errors, zero definite leaks),
-# and runs the Python ctypes macro natively (CPython under valgrind is all noise).
+# pkg-config, and static; the C++ host and mesh_tool also through the CMake package), runs each
+# under valgrind memcheck (zero errors, zero definite leaks), runs the Python ctypes macro
+# natively (CPython under valgrind is all noise), and runs the macro's headless entry inside
+# FreeCAD (`freecadcmd`, where installed) with FreeCAD's own mesh checks.
 #
 #   .ci/c-examples.sh [MODEL.smm]
 #
-# Assumes `cargo build --lib --bin shapemend` ran (debug profile). Without MODEL.smm it trains a
-# tiny one with target/debug/shapemend. Settings are small (grid 33, a few iterations) so the
-# whole script takes a few minutes on 2 cores; shared and static builds of each example run side
-# by side. Logs go to target/ci/c-examples/.
+# Assumes `cargo build --release --lib --bin shapemend` ran. Without MODEL.smm it trains a tiny
+# one with target/release/shapemend. Settings are small (grid 33, a few iterations) so the whole
+# script takes a few minutes on 2 cores; shared and static builds of each example run side by
+# side. Logs go to target/ci/c-examples/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 start=$(date +%s)
@@ -16,17 +18,41 @@ step() { echo; echo "=== c-examples: $* ($(( $(date +%s) - start )) s)"; }
 
 ci=target/ci/c-examples
 bin=target/examples-c
-cli=target/debug/shapemend
+cli=target/release/shapemend
 mkdir -p "$ci"
-for tool in valgrind make cc c++ pkg-config python3; do
+for tool in valgrind make cc c++ pkg-config python3 cmake; do
   command -v "$tool" >/dev/null || { echo "c-examples: $tool is missing"; exit 1; }
 done
-[ -x "$cli" ] && [ -f target/debug/libshapemend.so ] && [ -f target/debug/libshapemend.a ] \
-  || { echo "c-examples: run 'cargo build --lib --bin shapemend' first"; exit 1; }
+[ -x "$cli" ] && [ -f target/release/libshapemend.so ] && [ -f target/release/libshapemend.a ] \
+  || { echo "c-examples: run 'cargo build --release --lib --bin shapemend' first"; exit 1; }
 
-step "install into the staging prefix and build the examples"
-make -C examples-c all check-pc
-stage_lib=$(PKG_CONFIG_PATH=target/examples-c/stage/lib/pkgconfig pkg-config --variable=libdir shapemend)
+step "install into a temporary prefix and build the examples (pkg-config only)"
+prefix=$(mktemp -d /tmp/shapemend-prefix.XXXXXX)
+trap 'rm -rf "$prefix"' EXIT
+make -C examples-c install PREFIX="$prefix"
+# The install is complete and only the library's files are in it.
+for file in include/shapemend.h lib/libshapemend.so lib/libshapemend.so.0 lib/libshapemend.a \
+  lib/pkgconfig/shapemend.pc lib/cmake/shapemend/shapemendConfig.cmake \
+  lib/cmake/shapemend/shapemendConfigVersion.cmake; do
+  [ -e "$prefix/$file" ] || { echo "c-examples: the install lacks $file"; exit 1; }
+done
+[ "$(readlink "$prefix/lib/libshapemend.so.0")" = "libshapemend.so.$(sed -n 's/^version = "\(.*\)"/\1/p' Cargo.toml | head -n 1)" ]
+make -C examples-c all check-pc PREFIX="$prefix"
+stage_lib=$(PKG_CONFIG_PATH=$prefix/lib/pkgconfig pkg-config --variable=libdir shapemend)
+
+step "the C++ host and mesh_tool through CMake's find_package(shapemend)"
+cmake -S examples-c/cmake -B "$bin/cmake" -DCMAKE_PREFIX_PATH="$prefix" -DCMAKE_BUILD_TYPE=Release \
+  >"$ci/cmake-configure.log" 2>&1 || { cat "$ci/cmake-configure.log"; exit 1; }
+cmake --build "$bin/cmake" -j 2 >"$ci/cmake-build.log" 2>&1 || { cat "$ci/cmake-build.log"; exit 1; }
+# The version file refuses another minor version of 0.x and accepts this one.
+mkdir -p "$bin/cmake-version"
+for request in 0.1:1 0.2:0 1.0:0; do
+  version=${request%:*} expected=${request#*:}
+  printf 'cmake_minimum_required(VERSION 3.16)\nproject(v NONE)\nfind_package(shapemend %s QUIET)\nif(shapemend_FOUND)\n  message(STATUS "found")\nendif()\n' "$version" \
+    > "$bin/cmake-version/CMakeLists.txt"
+  found=$(cmake -S "$bin/cmake-version" -B "$bin/cmake-version/build-$version" -DCMAKE_PREFIX_PATH="$prefix" 2>&1 | grep -c -- '-- found' || true)
+  [ "$found" = "$expected" ] || { echo "c-examples: find_package(shapemend $version) found=$found, expected $expected"; exit 1; }
+done
 
 step "test data: model and a fractured mug"
 if [ $# -ge 1 ]; then
@@ -75,6 +101,10 @@ pair() {
 
 step "mesh_tool under valgrind"
 pair 0 mesh_tool "$fractured" "$ci/@-copy.ply"
+for build in mesh_tool mesh_tool_static; do
+  "$bin/cmake/$build" "$fractured" "$ci/cmake-$build-copy.ply" >"$ci/cmake-$build.log" 2>&1 \
+    || { echo "c-examples: the CMake build of $build failed"; cat "$ci/cmake-$build.log"; exit 1; }
+done
 
 step "errors (every error path of C_API.md) under valgrind"
 mkdir -p "$ci/scratch-errors" "$ci/scratch-errors_static"
@@ -124,5 +154,17 @@ rc=0
 python3 examples-c/freecad_macro.py "$model" "$fractured" "$ci/macro-cancelled.stl" \
   --iterations 15 --ttt 2 --resolution 33 --samples 3000 --max-steps 3 || rc=$?
 [ "$rc" -eq 3 ] || { echo "c-examples: the macro's cancel gave $rc, expected 3"; exit 1; }
+
+step "the macro's headless entry inside FreeCAD (freecadcmd), checked by FreeCAD"
+if command -v freecadcmd >/dev/null; then
+  # The shipped mug model at its default settings: what a FreeCAD user gets.
+  log=$ci/freecad.log
+  SHAPEMEND_MODEL=models/mug.smm SHAPEMEND_MESH=examples/mug/fractured.stl \
+    SHAPEMEND_TRUTH=examples/mug/restoration.stl timeout 600 freecadcmd examples-c/freecad_check.py \
+    >"$log" 2>&1 || { tr '\r' '\n' <"$log" | grep -v '^\s*(' | tail -n 40; exit 1; }
+  tr '\r' '\n' <"$log" | grep -E '^(ok|FAILED)|passed' | sed 's|^|  freecad: |'
+else
+  echo "c-examples: freecadcmd is not installed: the FreeCAD check is skipped"
+fi
 
 step "done"

@@ -1,13 +1,17 @@
-# Builds the C, C++ examples against an installed shapemend, the way a host project would.
+# Installs shapemend like a C library, and builds the C, C++ examples against the installed copy
+# the way a host project would.
 #
-#   make                  install into the staging prefix, then build every example twice:
-#                         against the shared library through pkg-config, and fully static
-#   make install PREFIX=/usr/local
-#   make check-pc         sanity checks of the generated shapemend.pc
+#   make -C examples-c install PREFIX=/usr/local   build the release library (cargo) and install
+#                         the shared library with its SONAME links, the static archive, the header,
+#                         shapemend.pc and the CMake package (lib/cmake/shapemend)
+#   make -C examples-c    install into the staging prefix target/examples-c/stage, then build
+#                         every example twice: against the shared library through pkg-config, and
+#                         fully static
+#   make -C examples-c check-pc   sanity checks of the generated shapemend.pc
 #
-# PROFILE=debug (default) or release picks the cargo build whose library is installed; run
-# `cargo build --lib` first. The staging prefix is target/examples-c/stage.
-PROFILE ?= debug
+# PROFILE=release (default) or debug picks the cargo build whose library is installed; the
+# library is built when missing or older than the sources.
+PROFILE ?= release
 ROOT := $(abspath ..)
 LIBDIR := $(ROOT)/target/$(PROFILE)
 BUILD := $(ROOT)/target/examples-c
@@ -15,6 +19,9 @@ PREFIX ?= $(BUILD)/stage
 VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' $(ROOT)/Cargo.toml | head -n 1)
 # rustc --print native-static-libs for x86_64-unknown-linux-gnu; the crate links nothing else.
 LIBS_PRIVATE := -lgcc_s -lutil -lrt -lpthread -lm -ldl -lc
+CMAKE_LIBS_PRIVATE := $(subst $() ,;,$(patsubst -l%,%,$(LIBS_PRIVATE)))
+CARGO_PROFILE_FLAG := $(if $(filter release,$(PROFILE)),--release,)
+SOURCES := $(shell find $(ROOT)/src -name '*.rs') $(ROOT)/Cargo.toml $(ROOT)/build.rs
 
 CC ?= cc
 CXX ?= c++
@@ -31,12 +38,19 @@ SHAPEMEND_STATIC_LIBS = $(patsubst -lshapemend,$(PREFIX)/lib/libshapemend.a,$(sh
 C_EXAMPLES := mesh_tool restore errors
 CXX_EXAMPLES := host
 EXAMPLES := $(C_EXAMPLES) $(CXX_EXAMPLES)
+CMAKE_DIR := $(PREFIX)/lib/cmake/shapemend
 INSTALLED := $(PREFIX)/include/shapemend.h $(PREFIX)/lib/libshapemend.so.$(VERSION) \
-	$(PREFIX)/lib/libshapemend.a $(PREFIX)/lib/pkgconfig/shapemend.pc
+	$(PREFIX)/lib/libshapemend.a $(PREFIX)/lib/pkgconfig/shapemend.pc \
+	$(CMAKE_DIR)/shapemendConfig.cmake $(CMAKE_DIR)/shapemendConfigVersion.cmake
 
 all: $(addprefix $(BUILD)/,$(EXAMPLES)) $(addsuffix _static,$(addprefix $(BUILD)/,$(EXAMPLES)))
 
 install: $(INSTALLED)
+
+# One cargo run makes both libraries (and regenerates the header).
+$(LIBDIR)/libshapemend.so $(LIBDIR)/libshapemend.a &: $(SOURCES)
+	cd $(ROOT) && cargo build $(CARGO_PROFILE_FLAG) --lib
+	touch $(LIBDIR)/libshapemend.so $(LIBDIR)/libshapemend.a
 
 $(PREFIX)/include/shapemend.h: $(ROOT)/include/shapemend.h
 	install -D -m 644 $< $@
@@ -65,6 +79,10 @@ $(addprefix $(BUILD)/,$(CXX_EXAMPLES)): $(BUILD)/%: %.cpp $(INSTALLED)
 
 $(addsuffix _static,$(addprefix $(BUILD)/,$(CXX_EXAMPLES))): $(BUILD)/%_static: %.cpp $(INSTALLED)
 	$(CXX) $(CXXFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_STATIC_LIBS) -pthread
+
+$(CMAKE_DIR)/%.cmake: %.cmake.in $(ROOT)/Cargo.toml Makefile
+	mkdir -p $(dir $@)
+	sed -e 's|@VERSION@|$(VERSION)|g' -e 's|@CMAKE_LIBS_PRIVATE@|$(CMAKE_LIBS_PRIVATE)|' $< > $@
 
 # The .pc file parses, names this version, and its flags point into the prefix.
 check-pc: $(PREFIX)/lib/pkgconfig/shapemend.pc

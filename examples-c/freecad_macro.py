@@ -1,17 +1,23 @@
-"""shapemend restore as a FreeCAD-style macro, using only ctypes (FreeCAD's Python has no cffi).
+"""shapemend restore as a FreeCAD macro, using only ctypes (FreeCAD's Python has no cffi).
 
-In FreeCAD: select a mesh object, set SHAPEMEND_MODEL to a model file (.smm) and run the macro; it
-adds the restoration as a new mesh object. The library is found through SHAPEMEND_LIBRARY (a
-path to libshapemend.so) or the system's library search path.
+In FreeCAD (GUI): select a mesh object, set SHAPEMEND_MODEL to a model file (.smm) and run the
+macro; it adds the restoration as a new mesh object beside the selected one. The library is found
+through SHAPEMEND_LIBRARY (a path to libshapemend.so) or the system's library search path.
 
-Without FreeCAD it runs as a plain script on a mesh file, which is how CI runs it:
+Headless (`freecadcmd`, or another macro): import this file and call
+
+    feature = restore_feature(source_feature, model_path, iterations=150, clearance=-0.2)
+
+which restores a `Mesh::Feature` (Z up, in the document's units) and returns the new
+`Mesh::Feature` it added to the same document, named after the source. The GUI entry calls it.
+
+Without FreeCAD it runs as a plain script on a mesh file, which is how CI tests the ctypes part:
 
     python3 freecad_macro.py MODEL.smm FRACTURED_MESH OUT_MESH [--iterations N] [--ttt N]
         [--resolution N] [--samples N] [--max-steps N]
 
-`restore(points, facets, ...)` is the part a macro reuses: it takes a mesh as FreeCAD's
-`Mesh.Mesh.Topology` gives it — a list of (x, y, z) points and a list of (i, j, k) facets — and
-returns the restoration the same way, ready for `Mesh.Mesh((points, facets))`.
+`restore(lib, model_path, points, facets, ...)` is the FreeCAD-free core: a mesh as lists of
+(x, y, z) points and (i, j, k) facets in, the restoration the same way out.
 """
 
 import ctypes
@@ -219,11 +225,57 @@ def text_progress(stage, step, total, loss):
     return False
 
 
+def _triangles(points, facets):
+    """The mesh as a list of triangles of three (x, y, z) tuples: the one form of mesh data that
+    FreeCAD 0.20's `Mesh.Mesh(...)` takes safely (a `(points, facets)` tuple crashes it in
+    `MeshCore::MeshKernel::AddFacets`)."""
+    return [[tuple(points[i]) for i in facet] for facet in facets]
+
+
+def restore_feature(source_feature, model_path, library=None, progress=None, **settings):
+    """Restores the `Mesh::Feature` `source_feature` and returns the new `Mesh::Feature` holding
+    the restoration, added to the source's document as `<source name>_restoration`.
+
+    The mesh is read with its placement applied (document coordinates, Z up, document units) and
+    the result is placed in the same coordinates. `settings` are the integer options of
+    OPTION_KEYS (iterations, ttt, points, resolution, samples, threads, seed; `up_axis` defaults
+    to 2, Z) and the float options of FLOAT_OPTION_KEYS (clearance in document units,
+    ttt_alpha). `library` is an open library (`load_library()` when None). Raises
+    ShapemendError on a failed restore (the document is then unchanged).
+    """
+    import Mesh  # noqa: F401  (only inside FreeCAD)
+
+    lib = library or load_library()
+    int_settings = {"up_axis": 2}
+    float_settings = {}
+    for name, value in settings.items():
+        if name in FLOAT_OPTION_KEYS:
+            float_settings[name] = float(value)
+        elif name in OPTION_KEYS:
+            int_settings[name] = int(value)
+        else:
+            raise TypeError(f"unknown setting {name!r}")
+    points, facets = source_feature.Mesh.Topology
+    result_points, result_facets = restore(
+        lib,
+        model_path,
+        [(p.x, p.y, p.z) for p in points],
+        facets,
+        settings=int_settings,
+        float_settings=float_settings,
+        progress=progress,
+    )
+    document = source_feature.Document
+    feature = document.addObject("Mesh::Feature", source_feature.Name + "_restoration")
+    feature.Label = source_feature.Label + " restoration"
+    feature.Mesh = Mesh.Mesh(_triangles(result_points, result_facets))
+    document.recompute()
+    return feature
+
+
 def run_in_freecad():
-    """The macro: restores the selected mesh object with the model in SHAPEMEND_MODEL."""
-    import FreeCAD  # noqa: F401  (only inside FreeCAD)
+    """The GUI macro: restores the selected mesh object with the model in SHAPEMEND_MODEL."""
     import FreeCADGui
-    import Mesh
 
     selection = FreeCADGui.Selection.getSelection()
     if not selection or not hasattr(selection[0], "Mesh"):
@@ -231,16 +283,7 @@ def run_in_freecad():
     model_path = os.environ.get("SHAPEMEND_MODEL")
     if not model_path:
         raise RuntimeError("set SHAPEMEND_MODEL to a model file (.smm)")
-    source = selection[0]
-    points, facets = source.Mesh.Topology
-    lib = load_library()
-    # FreeCAD is Z up.
-    result = restore(lib, model_path, [(p[0], p[1], p[2]) for p in points], facets,
-                     settings={"up_axis": 2}, progress=text_progress)
-    document = source.Document
-    feature = document.addObject("Mesh::Feature", source.Name + "_restoration")
-    feature.Mesh = Mesh.Mesh(result)
-    document.recompute()
+    restore_feature(selection[0], model_path, progress=text_progress)
 
 
 def main(argv):
@@ -307,7 +350,9 @@ def main(argv):
 
 if __name__ == "__main__":
     try:
-        import FreeCADGui  # noqa: F401
+        import FreeCADGui
     except ImportError:
         sys.exit(main(sys.argv))
-    run_in_freecad()
+    # freecadcmd imports FreeCADGui too, but has no GUI to select from.
+    if getattr(FreeCADGui, "getMainWindow", None) and FreeCADGui.getMainWindow():
+        run_in_freecad()

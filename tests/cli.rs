@@ -184,3 +184,117 @@ fn a_restoration_in_millimetres_joins_f_and_slices() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `train --meshes DIR`: a folder of a user's meshes (here procedural bottles written as files,
+/// lying along Z, one of them inside out, plus a file that is not a mesh) trains a model whose
+/// class is the folder's name for it; the bad file is skipped and counted, and `eval --meshes`
+/// scores the model on the files of another folder.
+#[test]
+fn a_folder_of_own_meshes_trains_and_evaluates_a_model() {
+    use shapemend::geometry::io::{read_mesh, write_mesh};
+    let dir = scratch("own-meshes");
+    let generated = dir.join("generated");
+    shapemend(&[
+        "generate",
+        "--class",
+        "bottle",
+        "--count",
+        "6",
+        "--seed",
+        "40",
+        "--resolution",
+        "40",
+        "--out",
+        s(&generated),
+    ]);
+    let (train, test) = (dir.join("train"), dir.join("test"));
+    std::fs::create_dir_all(train.join("more")).unwrap();
+    std::fs::create_dir_all(&test).unwrap();
+    for i in 0..6 {
+        let mesh = read_mesh(&generated.join(format!("bottle-{i:04}.stl"))).unwrap();
+        // Z up, in millimetres, as a CAD user's files are; the first one inside out.
+        let mut mesh = mesh.mapped(|p| glam::Vec3::new(p.x, -p.z, p.y) * 90.0);
+        if i == 0 {
+            mesh = mesh.flipped();
+        }
+        let place = match i {
+            0..=2 => train.join(format!("part-{i}.stl")),
+            3 => train.join("more/part-3.obj"),
+            _ => test.join(format!("part-{i}.ply")),
+        };
+        write_mesh(&mesh, &place, None).unwrap();
+    }
+    std::fs::write(train.join("broken.stl"), b"solid broken\nnot a facet\n").unwrap();
+    let model = dir.join("pots.smm");
+    let out = shapemend(&[
+        "train",
+        "--class",
+        "pots",
+        "--meshes",
+        s(&train),
+        "--up",
+        "z",
+        "--fractures-per-mesh",
+        "2",
+        "--preset",
+        "tiny",
+        "--samples",
+        "4000",
+        "--epochs",
+        "4",
+        "--points-per-shape",
+        "256",
+        "--validation-shapes",
+        "1",
+        "--validate-every",
+        "2",
+        "--out",
+        s(&model),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("skipped") && stderr.contains("broken.stl"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("4 read, 1 skipped"), "{stderr}");
+    // 4 meshes: one held out for validation, 3 × 2 fractures trained on.
+    assert!(
+        stderr.contains("training on 6 shapes") && stderr.contains("1 mesh files held out"),
+        "{stderr}"
+    );
+    let file =
+        shapemend::model::file::ModelFile::load(&model, &burn::prelude::Device::flex()).unwrap();
+    assert_eq!(file.header().class_name, "pots");
+    // A class name that is not procedural needs --meshes.
+    let refused = Command::new(env!("CARGO_BIN_EXE_shapemend"))
+        .args(["train", "--class", "pots", "--out", s(&dir.join("x.smm"))])
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--meshes"));
+    let report = dir.join("eval");
+    shapemend(&[
+        "eval",
+        "--classes",
+        "bottle",
+        "--datasets",
+        "1",
+        "--meshes",
+        s(&test),
+        "--up",
+        "z",
+        "--model",
+        s(&model),
+        "--iterations",
+        "5",
+        "--ttt-iterations",
+        "2",
+        "--resolution",
+        "33",
+        "--out",
+        s(&report),
+    ]);
+    let table = std::fs::read_to_string(report.join("eval.md")).unwrap();
+    assert!(table.contains("2 mesh objects"), "{table}");
+    std::fs::remove_dir_all(&dir).ok();
+}

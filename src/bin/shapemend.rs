@@ -11,12 +11,20 @@ use rayon::prelude::*;
 
 use burn::prelude::Device;
 use shapemend::bench::{self, DecoderBenchOptions, bench_decoder};
-use shapemend::data::dataset::{TrainingShape, VALIDATION_SEED_OFFSET, make_training_shape};
-use shapemend::data::fracture::{FractureConfig, fracture_mesh};
+use shapemend::data::dataset::{
+    TrainingShape, VALIDATION_SEED_OFFSET, make_mesh_training_shapes, make_training_shape,
+};
+use shapemend::data::fracture::{FractureConfig, fracture_mesh, mix_seed};
+use shapemend::data::mesh_files::{
+    MeshEntry, list_mesh_files, parse_manifest as parse_mesh_manifest, parse_signed_axis,
+    read_upright_unit,
+};
 use shapemend::data::shapes::{ProceduralShape, ShapeClass};
 use shapemend::eval::{
-    EvalConfig, EvalDataset, EvalMethod, EvalProgress, evaluate, parse_manifest, write_report,
+    EvalConfig, EvalDataset, EvalMethod, EvalProgress, MeshObject, evaluate, parse_manifest,
+    write_report,
 };
+use shapemend::geometry::Mesh;
 use shapemend::geometry::io::{MeshFormat, read_mesh, write_mesh};
 use shapemend::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, chamfer, join_report};
 use shapemend::geometry::transform::UpAxis;
@@ -166,17 +174,34 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Train a model for one class on freshly generated fractured shapes and write a .smm file.
+    /// Train a model for one class on freshly generated fractured shapes (procedural, or your
+    /// own meshes with `--meshes`) and write a .smm file.
     Train {
-        /// Shape class: mug, bottle, vase, table or chair.
+        /// Class: mug, bottle, vase, table or chair for procedural shapes; with `--meshes` any
+        /// name (the model's class name).
         #[arg(long)]
-        class: ShapeClass,
+        class: String,
         /// Architecture preset (paper, deepmend, cpu, cpu-wide, tiny, deepsdf).
         #[arg(long, default_value = "cpu")]
         preset: String,
-        /// Fractured training shapes to generate.
-        #[arg(long, default_value_t = 64)]
-        shapes: usize,
+        /// Procedural training shapes to generate (default 64, or 0 with `--meshes`: give a
+        /// count to mix procedural shapes of the class into a mesh folder's).
+        #[arg(long)]
+        shapes: Option<usize>,
+        /// Train on your own meshes: every mesh file under DIR (any readable format and units),
+        /// or the files of `--manifest` relative to DIR. Unreadable files are skipped and counted.
+        #[arg(long)]
+        meshes: Option<PathBuf>,
+        /// With `--meshes`: a CSV manifest of `file,class,up` lines; the lines of `--class` are
+        /// used, each standing up along its own axis.
+        #[arg(long)]
+        manifest: Option<PathBuf>,
+        /// With `--meshes` and no manifest: the files' up direction (x, -x, y, -y, z or -z).
+        #[arg(long, default_value = "y", value_parser = parse_signed_up)]
+        up: glam::Vec3,
+        /// Fractures (training shapes) made of each mesh file.
+        #[arg(long, default_value_t = 8)]
+        fractures_per_mesh: usize,
         /// Range of the removed volume fraction.
         #[arg(long, default_value = "0.05..0.20", value_parser = parse_range)]
         removed: (f32, f32),
@@ -200,7 +225,8 @@ enum Command {
         #[arg(long)]
         lr_halving: Option<usize>,
         /// Validation shapes (never trained on) whose Chamfer distance after a latent fit picks
-        /// the epoch that is kept; 0 keeps the last epoch.
+        /// the epoch that is kept; 0 keeps the last epoch. With `--meshes`, this many mesh files
+        /// (at most a quarter) are held out of training for it.
         #[arg(long, default_value_t = 4)]
         validation_shapes: usize,
         /// Validate every this many epochs (and after the last).
@@ -346,9 +372,14 @@ enum Command {
         /// lines (up: x, -x, y, -y, z or -z), files relative to `--mesh-root`.
         #[arg(long)]
         manifest: Option<PathBuf>,
-        /// Directory the manifest's files are relative to (default: the manifest's own).
-        #[arg(long)]
+        /// Directory the manifest's files are relative to (default: the manifest's own);
+        /// without `--manifest`, every mesh file under it is a test object of the one class of
+        /// `--classes`, standing up along `--up`.
+        #[arg(long, alias = "meshes")]
         mesh_root: Option<PathBuf>,
+        /// With `--meshes` and no manifest: the files' up direction (x, -x, y, -y, z or -z).
+        #[arg(long, default_value = "y", value_parser = parse_signed_up)]
+        up: glam::Vec3,
         /// Score the networks' restoration o_C·(1 − o_B) instead of the joined one.
         #[arg(long)]
         no_join: bool,
@@ -429,6 +460,11 @@ fn parse_range(s: &str) -> Result<(f32, f32), String> {
     Ok((a, b))
 }
 
+/// Parses a signed up direction: x, -x, y, -y, z or -z.
+fn parse_signed_up(s: &str) -> Result<glam::Vec3, String> {
+    parse_signed_axis(s).ok_or_else(|| format!("up must be x, -x, y, -y, z or -z, got {s:?}"))
+}
+
 /// Parses an up axis name.
 fn parse_up(s: &str) -> Result<UpAxis, String> {
     match s.to_ascii_lowercase().as_str() {
@@ -503,6 +539,10 @@ fn run(command: Command) -> CliResult {
             class,
             preset,
             shapes,
+            meshes,
+            manifest,
+            up,
+            fractures_per_mesh,
             removed,
             samples,
             epochs,
@@ -523,9 +563,26 @@ fn run(command: Command) -> CliResult {
             kernel,
             out,
         } => {
+            let procedural = ShapeClass::from_name(&class).ok();
+            let shapes = shapes.unwrap_or(if meshes.is_some() { 0 } else { 64 });
+            if procedural.is_none() && (meshes.is_none() || shapes > 0) {
+                return Err(format!(
+                    "{class:?} is not a procedural class (mug, bottle, vase, table, chair): \
+                     train on your own meshes with --meshes DIR (and --shapes 0)"
+                )
+                .into());
+            }
+            let meshes = match meshes {
+                Some(root) => Some(mesh_entries(&root, manifest.as_deref(), &class, up)?),
+                None if manifest.is_some() => return Err("--manifest needs --meshes DIR".into()),
+                None => None,
+            };
             let data = TrainData {
                 class,
+                procedural,
                 shapes,
+                meshes,
+                fractures_per_mesh,
                 validation_shapes,
                 removed,
                 samples,
@@ -632,22 +689,35 @@ fn run(command: Command) -> CliResult {
             seed,
             manifest,
             mesh_root,
+            up,
             no_join,
             join_margin,
             out,
         } => {
-            let meshes = match manifest {
-                Some(path) => {
+            let meshes = match (manifest, mesh_root) {
+                (Some(path), root) => {
                     let text = std::fs::read_to_string(&path)
                         .map_err(|e| format!("{}: {e}", path.display()))?;
                     let objects =
                         parse_manifest(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-                    let root = mesh_root.unwrap_or_else(|| {
+                    let root = root.unwrap_or_else(|| {
                         path.parent().map(Path::to_path_buf).unwrap_or_default()
                     });
                     Some((root, objects))
                 }
-                None => None,
+                (None, Some(root)) => {
+                    let [class] = classes[..] else {
+                        return Err(
+                            "--meshes DIR without a manifest needs one class in --classes".into(),
+                        );
+                    };
+                    let objects = list_mesh_files(&root, class.name(), up)?
+                        .into_iter()
+                        .map(MeshObject::try_from)
+                        .collect::<Result<Vec<_>, _>>()?;
+                    Some((root, objects))
+                }
+                (None, None) => None,
             };
             let defaults = RestoreOptions::default();
             let options = RestoreOptions {
@@ -953,12 +1023,171 @@ fn preset_by_name(name: &str) -> Result<ShapeDecoderConfig, String> {
 
 /// What to generate for training.
 struct TrainData {
-    class: ShapeClass,
+    /// The model's class name.
+    class: String,
+    /// The procedural class of `class`, if it is one.
+    procedural: Option<ShapeClass>,
+    /// Procedural shapes.
     shapes: usize,
+    /// A user's mesh files.
+    meshes: Option<MeshSource>,
+    fractures_per_mesh: usize,
     validation_shapes: usize,
     removed: (f32, f32),
     samples: usize,
     seed: u64,
+}
+
+impl TrainData {
+    fn fracture_config(&self) -> FractureConfig {
+        FractureConfig {
+            removed: self.removed.0..=self.removed.1,
+            ..FractureConfig::default()
+        }
+    }
+}
+
+/// Mesh files to train on: their root directory and the entries under it.
+struct MeshSource {
+    root: PathBuf,
+    entries: Vec<MeshEntry>,
+}
+
+/// The mesh files of `class` under `root`: a manifest's lines of that class, or every mesh file.
+fn mesh_entries(
+    root: &Path,
+    manifest: Option<&Path>,
+    class: &str,
+    up: glam::Vec3,
+) -> Result<MeshSource, Box<dyn std::error::Error>> {
+    let entries = match manifest {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            parse_mesh_manifest(&text)
+                .map_err(|e| format!("{}: {e}", path.display()))?
+                .into_iter()
+                .filter(|entry| entry.class.eq_ignore_ascii_case(class))
+                .collect()
+        }
+        None => list_mesh_files(root, class, up)?,
+    };
+    if entries.is_empty() {
+        return Err(format!("no mesh files of class {class:?} under {}", root.display()).into());
+    }
+    Ok(MeshSource {
+        root: root.to_path_buf(),
+        entries,
+    })
+}
+
+/// The mesh files of `source`, read, stood up and normalised; a file that cannot be read is
+/// skipped with a message, and the count of both is printed.
+fn read_mesh_source(source: &MeshSource) -> NamedMeshes {
+    let results: Vec<_> = source
+        .entries
+        .par_iter()
+        .map(|entry| {
+            (
+                entry.path.display().to_string(),
+                read_upright_unit(&source.root, entry),
+            )
+        })
+        .collect();
+    let mut meshes = Vec::new();
+    let mut skipped = 0;
+    for (name, result) in results {
+        match result {
+            Ok(mesh) => meshes.push((name, mesh)),
+            Err(error) => {
+                eprintln!("skipped {error}");
+                skipped += 1;
+            }
+        }
+    }
+    eprintln!(
+        "mesh files: {} read, {skipped} skipped, under {}",
+        meshes.len(),
+        source.root.display()
+    );
+    meshes
+}
+
+/// Mesh files by name, stood up and normalised.
+type NamedMeshes = Vec<(String, Mesh)>;
+
+/// Splits `meshes` into training and held-out validation files: `wanted` files (at most a
+/// quarter), spread evenly over the sorted list.
+fn hold_out(meshes: NamedMeshes, wanted: usize) -> (NamedMeshes, NamedMeshes) {
+    let held = wanted.min(meshes.len() / 4);
+    let chosen: Vec<usize> = (0..held)
+        .map(|j| ((2 * j + 1) * meshes.len()) / (2 * held))
+        .collect();
+    let (mut train, mut validation) = (Vec::new(), Vec::new());
+    for (i, mesh) in meshes.into_iter().enumerate() {
+        if chosen.contains(&i) {
+            validation.push(mesh);
+        } else {
+            train.push(mesh);
+        }
+    }
+    (train, validation)
+}
+
+/// Seed streams of the fractures of mesh files: training and validation never share one.
+const MESH_TRAIN_STREAM: u64 = 0x7a11_0001;
+const MESH_VALIDATION_STREAM: u64 = 0x7a11_0002;
+
+/// `per_mesh` fractures of each mesh, the meshes in parallel; a mesh or fracture that fails is
+/// skipped with a message (and counted).
+fn fracture_mesh_files(
+    data: &TrainData,
+    meshes: &[(String, Mesh)],
+    per_mesh: usize,
+    stream: u64,
+    what: &str,
+) -> Vec<TrainingShape> {
+    let config = data.fracture_config();
+    let bar = progress_bar(meshes.len() as u64, what);
+    let results: Vec<Vec<Result<TrainingShape, String>>> = meshes
+        .par_iter()
+        .map(|(name, mesh)| {
+            let name_key = name.bytes().fold(0u64, |h, b| mix_seed(h, u64::from(b)));
+            let seeds: Vec<u64> = (0..per_mesh as u64)
+                .map(|k| mix_seed(mix_seed(name_key, stream ^ data.seed), k))
+                .collect();
+            let shapes = match make_mesh_training_shapes(mesh, name, &seeds, &config, data.samples)
+            {
+                Ok(shapes) => shapes
+                    .into_iter()
+                    .enumerate()
+                    .map(|(k, shape)| shape.map_err(|e| format!("{name} (fracture {k}): {e}")))
+                    .collect(),
+                Err(e) => vec![Err(format!("{name}: {e}")); per_mesh],
+            };
+            bar.inc(1);
+            shapes
+        })
+        .collect();
+    bar.finish();
+    let wanted = meshes.len() * per_mesh;
+    let mut shapes = Vec::new();
+    for result in results.into_iter().flatten() {
+        match result {
+            Ok(shape) => shapes.push(shape),
+            Err(error) => say(&bar, format!("skipped {error}")),
+        }
+    }
+    if shapes.len() < wanted {
+        say(
+            &bar,
+            format!(
+                "{what}: {} of {wanted} fractures failed",
+                wanted - shapes.len()
+            ),
+        );
+    }
+    shapes
 }
 
 /// Latent-fit settings of a validation: a fraction of a restore's, enough to rank epochs.
@@ -1010,23 +1239,20 @@ fn validation_score(model: &ShapeDecoder, shapes: &[TrainingShape], seed: u64) -
     (totals[0] / count, totals[1] / count)
 }
 
-/// Generates and fractures `count` shapes with seeds `first_seed + i`, in parallel.
+/// Generates and fractures `count` shapes of `class` with seeds `first_seed + i`, in parallel.
 fn make_shapes(
     data: &TrainData,
+    class: ShapeClass,
     first_seed: u64,
     count: usize,
     what: &str,
 ) -> Result<Vec<TrainingShape>, Box<dyn std::error::Error>> {
-    let fracture = FractureConfig {
-        removed: data.removed.0..=data.removed.1,
-        ..FractureConfig::default()
-    };
+    let fracture = data.fracture_config();
     let bar = progress_bar(count as u64, what);
     let shapes = (0..count)
         .into_par_iter()
         .map(|i| {
-            let shape =
-                make_training_shape(data.class, first_seed + i as u64, &fracture, data.samples);
+            let shape = make_training_shape(class, first_seed + i as u64, &fracture, data.samples);
             bar.inc(1);
             shape
         })
@@ -1050,16 +1276,44 @@ fn train(
     } else {
         architecture
     };
-    let sets: Vec<_> = make_shapes(data, data.seed, data.shapes, "data")?
-        .into_iter()
-        .map(|shape| shape.samples)
-        .collect();
-    let validation = make_shapes(
-        data,
-        VALIDATION_SEED_OFFSET + data.seed,
-        data.validation_shapes,
-        "validation",
-    )?;
+    let mut shapes = match data.procedural {
+        Some(class) if data.shapes > 0 => make_shapes(data, class, data.seed, data.shapes, "data")?,
+        _ => Vec::new(),
+    };
+    let mut validation = Vec::new();
+    if let Some(source) = &data.meshes {
+        let meshes = read_mesh_source(source);
+        let (train_meshes, held_out) = hold_out(meshes, data.validation_shapes);
+        shapes.extend(fracture_mesh_files(
+            data,
+            &train_meshes,
+            data.fractures_per_mesh,
+            MESH_TRAIN_STREAM,
+            "mesh data",
+        ));
+        validation = fracture_mesh_files(data, &held_out, 1, MESH_VALIDATION_STREAM, "validation");
+        eprintln!(
+            "training on {} shapes ({} procedural, {} fractures of {} mesh files); {} mesh files held out for validation",
+            shapes.len(),
+            data.shapes,
+            shapes.len() - data.shapes,
+            train_meshes.len(),
+            held_out.len()
+        );
+    }
+    if shapes.is_empty() {
+        return Err("no training shapes: every mesh file or fracture failed".into());
+    }
+    if let (Some(class), true) = (data.procedural, validation.is_empty()) {
+        validation = make_shapes(
+            data,
+            class,
+            VALIDATION_SEED_OFFSET + data.seed,
+            data.validation_shapes,
+            "validation",
+        )?;
+    }
+    let sets: Vec<_> = shapes.into_iter().map(|shape| shape.samples).collect();
     let start = Instant::now();
     let bar = progress_bar(config.epochs as u64, "train");
     let mut on_step = |p: &TrainProgress| {
@@ -1110,14 +1364,14 @@ fn train(
     let summary = outcome.summary.clone();
     let file = ModelFile::new(
         outcome.decoder,
-        data.class.name(),
+        data.class.as_str(),
         "fractured-bbox-longest-side-1-y-up",
         outcome.summary,
     );
     file.save(out)?;
     println!(
         "trained {} ({preset}, {} parameters) on {} shapes for {} epochs in {:.0} s; kept epoch {}{}; wrote {}",
-        data.class.name(),
+        data.class,
         architecture.parameter_count(),
         sets.len(),
         summary.epochs,

@@ -27,7 +27,8 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::data::fracture::{
-    Fracture, FractureConfig, FractureError, FractureSummary, PartMeshes, fracture_solid, mix_seed,
+    Fracture, FractureConfig, FractureError, FractureSummary, PartMeshes, fracture_mesh_seeds,
+    fracture_solid, mix_seed,
 };
 use crate::data::samples::{SampleError, SampleSet};
 use crate::data::shapes::{ProceduralShape, ShapeClass};
@@ -277,9 +278,9 @@ fn is_plain_relative(path: &str) -> bool {
 /// A fractured shape in memory: what one data set directory entry holds.
 #[derive(Debug, Clone)]
 pub struct TrainingShape {
-    /// The class.
-    pub class: ShapeClass,
-    /// Seed of the shape.
+    /// The procedural class; None for a mesh file's shape.
+    pub class: Option<ShapeClass>,
+    /// Seed of the procedural shape (0 for a mesh file's).
     pub shape_seed: u64,
     /// Seed of the fracture.
     pub fracture_seed: u64,
@@ -328,7 +329,7 @@ pub fn make_training_shape(
         }
     })?;
     Ok(TrainingShape {
-        class,
+        class: Some(class),
         shape_seed: seed,
         fracture_seed,
         parameters: shape.parameters(),
@@ -341,6 +342,46 @@ pub fn make_training_shape(
         fracture: out.fracture,
         summary: out.summary,
     })
+}
+
+/// Training shapes of a mesh file, one per fracture seed: `mesh` (upright, any units; its inside
+/// is the generalised winding number, so open or messy meshes work) is broken with `config` and
+/// each seed, with `samples` labelled samples; `source` names it in `parameters`. The mesh's
+/// winding numbers on the meshing grid are computed once for all seeds. The outer error is about
+/// the mesh; each fracture has its own result.
+pub fn make_mesh_training_shapes(
+    mesh: &Mesh,
+    source: &str,
+    fracture_seeds: &[u64],
+    config: &FractureConfig,
+    samples: usize,
+) -> Result<Vec<Result<TrainingShape, FractureError>>, FractureError> {
+    let config = FractureConfig {
+        samples,
+        ..config.clone()
+    };
+    let outputs = fracture_mesh_seeds(mesh, &config, fracture_seeds)?;
+    Ok(outputs
+        .into_iter()
+        .zip(fracture_seeds)
+        .map(|(output, &fracture_seed)| {
+            let out = output?;
+            Ok(TrainingShape {
+                class: None,
+                shape_seed: 0,
+                fracture_seed,
+                parameters: serde_json::json!({ "file": source }),
+                samples: out.samples,
+                meshes: PartMeshes {
+                    complete: out.complete,
+                    fractured: out.fractured,
+                    restoration: out.restoration,
+                },
+                fracture: out.fracture,
+                summary: out.summary,
+            })
+        })
+        .collect())
 }
 
 /// Writes `value` as pretty JSON to `path`.

@@ -1208,48 +1208,84 @@ pub fn fracture_solid(
     seed: u64,
 ) -> Result<FractureOutput, FractureError> {
     config.validate()?;
-    let bounds = checked_bounds(complete)?;
-    let field = NodeField::new(complete, meshing_grid(&bounds, config.resolution));
-    let (fracture, meshes) = if config.connectivity_resolution() == config.resolution {
-        let (fracture, d_tool_near) = search(complete, &bounds, config, seed, &field)?;
-        (fracture, field.meshes(&d_tool_near))
-    } else {
-        let fracture = fracture(complete, config, seed)?;
-        (fracture, field.meshes(&field.tool_values(&fracture.tool)))
-    };
-    for (mesh, part) in [
-        (&meshes.complete, "complete"),
-        (&meshes.fractured, "fractured"),
-        (&meshes.restoration, "restoration"),
-    ] {
-        if mesh.is_empty() {
-            return Err(FractureError::EmptyPartMesh {
-                part,
-                resolution: config.resolution,
-            });
-        }
+    PreparedSolid::new(complete, config.resolution)?.fracture(config, seed)
+}
+
+/// A solid with its field on the meshing grid computed once, for several fractures of one
+/// shape: on a mesh file that field is a 128³ grid of winding numbers (seconds), while the
+/// fracture itself costs a fraction of that.
+pub struct PreparedSolid<'a> {
+    complete: &'a dyn Solid,
+    bounds: Aabb,
+    field: NodeField,
+}
+
+impl<'a> PreparedSolid<'a> {
+    /// Evaluates `complete` on the meshing grid of `resolution` nodes per axis.
+    pub fn new(complete: &'a dyn Solid, resolution: usize) -> Result<Self, FractureError> {
+        let bounds = checked_bounds(complete)?;
+        let field = NodeField::new(complete, meshing_grid(&bounds, resolution));
+        Ok(Self {
+            complete,
+            bounds,
+            field,
+        })
     }
-    let model_from_fracture = Similarity::normalizing_mesh(&meshes.fractured, UpAxis::Y).ok_or(
-        FractureError::EmptyPartMesh {
-            part: "fractured",
-            resolution: config.resolution,
-        },
-    )?;
-    let samples = generate_samples(
-        complete,
-        &fracture,
-        (&meshes.complete, &meshes.fractured, &meshes.restoration),
-        &model_from_fracture,
-        config.samples,
-        mix_seed(seed, SAMPLES_STREAM),
-    )?;
-    Ok(assemble(
-        fracture,
-        meshes,
-        samples,
-        Similarity::IDENTITY,
-        config,
-    ))
+
+    /// [`fracture_solid`] with this field; `config.resolution` must be the one it was made at.
+    pub fn fracture(
+        &self,
+        config: &FractureConfig,
+        seed: u64,
+    ) -> Result<FractureOutput, FractureError> {
+        config.validate()?;
+        let (complete, field) = (self.complete, &self.field);
+        if field.grid != meshing_grid(&self.bounds, config.resolution) {
+            return Err(FractureError::InvalidConfig(format!(
+                "the solid was prepared at another resolution than {}",
+                config.resolution
+            )));
+        }
+        let (fracture, meshes) = if config.connectivity_resolution() == config.resolution {
+            let (fracture, d_tool_near) = search(complete, &self.bounds, config, seed, field)?;
+            (fracture, field.meshes(&d_tool_near))
+        } else {
+            let fracture = fracture(complete, config, seed)?;
+            (fracture, field.meshes(&field.tool_values(&fracture.tool)))
+        };
+        for (mesh, part) in [
+            (&meshes.complete, "complete"),
+            (&meshes.fractured, "fractured"),
+            (&meshes.restoration, "restoration"),
+        ] {
+            if mesh.is_empty() {
+                return Err(FractureError::EmptyPartMesh {
+                    part,
+                    resolution: config.resolution,
+                });
+            }
+        }
+        let model_from_fracture = Similarity::normalizing_mesh(&meshes.fractured, UpAxis::Y)
+            .ok_or(FractureError::EmptyPartMesh {
+                part: "fractured",
+                resolution: config.resolution,
+            })?;
+        let samples = generate_samples(
+            complete,
+            &fracture,
+            (&meshes.complete, &meshes.fractured, &meshes.restoration),
+            &model_from_fracture,
+            config.samples,
+            mix_seed(seed, SAMPLES_STREAM),
+        )?;
+        Ok(assemble(
+            fracture,
+            meshes,
+            samples,
+            Similarity::IDENTITY,
+            config,
+        ))
+    }
 }
 
 /// Builds the output from meshes and samples in the fracture frame, mapping both to the output
@@ -1305,22 +1341,40 @@ pub fn fracture_mesh(
     config: &FractureConfig,
     seed: u64,
 ) -> Result<FractureOutput, FractureError> {
+    fracture_mesh_seeds(mesh, config, &[seed])?
+        .pop()
+        .expect("one seed, one result")
+}
+
+/// [`fracture_mesh`] once per seed, sharing the mesh's winding numbers on the meshing grid.
+/// The outer error is about the mesh or the configuration; each fracture has its own result.
+pub fn fracture_mesh_seeds(
+    mesh: &Mesh,
+    config: &FractureConfig,
+    seeds: &[u64],
+) -> Result<Vec<Result<FractureOutput, FractureError>>, FractureError> {
     config.validate()?;
     mesh.validate().map_err(|_| FractureError::DegenerateMesh)?;
     let fracture_from_input =
         Similarity::normalizing_mesh(mesh, UpAxis::Y).ok_or(FractureError::DegenerateMesh)?;
     let normalized = fracture_from_input.mesh_to_model(mesh);
     let solid = WindingNumber::new(&normalized);
-    let output = fracture_solid(&solid, config, seed)?;
-    Ok(assemble(
-        output.fracture,
-        PartMeshes {
-            complete: output.complete,
-            fractured: output.fractured,
-            restoration: output.restoration,
-        },
-        output.samples,
-        fracture_from_input,
-        config,
-    ))
+    let prepared = PreparedSolid::new(&solid, config.resolution)?;
+    Ok(seeds
+        .iter()
+        .map(|&seed| {
+            let output = prepared.fracture(config, seed)?;
+            Ok(assemble(
+                output.fracture,
+                PartMeshes {
+                    complete: output.complete,
+                    fractured: output.fractured,
+                    restoration: output.restoration,
+                },
+                output.samples,
+                fracture_from_input,
+                config,
+            ))
+        })
+        .collect())
 }

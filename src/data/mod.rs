@@ -2,5 +2,6 @@
 
 pub mod dataset;
 pub mod fracture;
+pub mod mesh_files;
 pub mod samples;
 pub mod shapes;

@@ -51,7 +51,7 @@ use crate::restore::job::{JobError, Progress, ProgressFn, RestoreOptions};
 
 pub use baseline::difference_mesh;
 pub use curves::{CURVES_HEIGHT, CURVES_WIDTH, write_curves_png};
-pub use meshes::{MeshObject, make_mesh_object, parse_manifest, parse_signed_axis, upright_unit};
+pub use meshes::{MeshObject, make_mesh_object, parse_manifest};
 pub use methods::{CLASS_PLACEHOLDER, EvalMethod, MethodSource, ModelKind, ModelMethod};
 pub use report::{
     Aggregate, CSV_FILE, CURVES_FILE, FloorAggregate, MARKDOWN_FILE, ReportFiles, Stats,

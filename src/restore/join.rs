@@ -122,7 +122,7 @@ impl FractureJoin {
             .map(|&[a, b, c]| {
                 let normal = (b - a).cross(c - a).try_normalize()?;
                 let centroid = (a + b + c) / 3.0;
-                let outward = if fractured.winding_number(centroid + side_step * normal) >= 0.5 {
+                let outward = if fractured.is_inside(centroid + side_step * normal) {
                     -normal
                 } else {
                     normal
@@ -194,7 +194,7 @@ impl FractureJoin {
                 if !distance.is_finite() {
                     return c;
                 }
-                if self.fractured.winding_number(p) >= 0.5 {
+                if self.fractured.is_inside(p) {
                     return c.min(ramp(-distance));
                 }
                 let mut value = c.min(ramp(distance));

@@ -229,11 +229,17 @@ impl WindingNumber {
         (best_triangle, best_point, best_distance_sq.sqrt())
     }
 
-    /// Distance to the surface, negative where the winding number is at least ½ (inside).
-    /// `+∞` everywhere for an empty mesh.
+    /// Inside: the winding number's magnitude is at least ½. The magnitude, not the sign, so a
+    /// mesh whose triangles all face inwards (common in downloaded files) has the same inside.
+    pub fn is_inside(&self, p: Vec3) -> bool {
+        self.winding_number(p).abs() >= 0.5
+    }
+
+    /// Distance to the surface, negative inside ([`WindingNumber::is_inside`]). `+∞`
+    /// everywhere for an empty mesh.
     pub fn signed_distance(&self, p: Vec3) -> f32 {
         let (_, distance) = self.closest_point(p);
-        if self.winding_number(p) >= 0.5 {
+        if self.is_inside(p) {
             -distance
         } else {
             distance
@@ -243,14 +249,14 @@ impl WindingNumber {
 
 impl Occupancy for WindingNumber {
     fn contains(&self, p: Vec3) -> bool {
-        self.winding_number(p) >= 0.5
+        self.is_inside(p)
     }
 
     fn contains_batch(&self, points: &[Vec3]) -> Vec<bool> {
         points
             .par_iter()
             .with_min_len(MIN_POINTS_PER_TASK)
-            .map(|&p| self.winding_number(p) >= 0.5)
+            .map(|&p| self.is_inside(p))
             .collect()
     }
 }

@@ -254,6 +254,12 @@ fn flipping_negates_and_duplicating_doubles() {
     let w_doubled = doubled.winding_numbers(&points);
     for (i, &p) in points.iter().enumerate() {
         assert!((w_flipped[i] + w[i]).abs() < 1e-5, "flipped at {p}");
+        // An inside-out mesh (all triangles facing inwards) has the same inside.
+        assert_eq!(
+            flipped.is_inside(p),
+            original.is_inside(p),
+            "flipped at {p}"
+        );
         let exact = original.exact_winding_number(p);
         assert!((doubled.exact_winding_number(p) - 2.0 * exact).abs() < 1e-5);
         // Each side carries its own expansion error.
@@ -468,7 +474,7 @@ fn batches_do_not_depend_on_thread_count() {
             )
         });
         assert_eq!(w, sequential, "{threads} threads");
-        let expected_inside: Vec<bool> = sequential.iter().map(|&w| w >= 0.5).collect();
+        let expected_inside: Vec<bool> = sequential.iter().map(|&w| w.abs() >= 0.5).collect();
         assert_eq!(inside, expected_inside);
         assert!(
             sdf.iter()
