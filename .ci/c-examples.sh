@@ -155,6 +155,24 @@ python3 examples-c/freecad_macro.py "$model" "$fractured" "$ci/macro-cancelled.s
   --iterations 15 --ttt 2 --resolution 33 --samples 3000 --max-steps 3 || rc=$?
 [ "$rc" -eq 3 ] || { echo "c-examples: the macro's cancel gave $rc, expected 3"; exit 1; }
 
+step "soak: 500 jobs on one shared model from 4 threads (cancels, reloads, every part)"
+"$bin/soak" "$model" "$fractured" --jobs 500 --workers 4 --reload-every 100 >"$ci/soak.log" 2>&1 \
+  || { tail -n 40 "$ci/soak.log"; exit 1; }
+sed 's|^|  |' "$ci/soak.log"
+
+step "soak, short, under valgrind and under ASan + UBSan"
+"${vg[@]}" "$bin/soak" "$model" "$fractured" --jobs 16 --workers 2 --reload-every 5 \
+  >"$ci/soak-valgrind.log" 2>&1 || { tail -n 40 "$ci/soak-valgrind.log"; exit 1; }
+tail -n 1 "$ci/soak-valgrind.log" | sed 's|^|  valgrind: |'
+cc -std=c11 -Wall -Wextra -Werror -g -O1 -fsanitize=address,undefined -fno-omit-frame-pointer \
+  $(PKG_CONFIG_PATH=$prefix/lib/pkgconfig pkg-config --cflags shapemend) examples-c/soak.c \
+  -o "$bin/soak_asan" $(PKG_CONFIG_PATH=$prefix/lib/pkgconfig pkg-config --libs shapemend) \
+  -Wl,-rpath,"$prefix/lib" -lm -pthread
+ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1 \
+  "$bin/soak_asan" "$model" "$fractured" --jobs 40 --workers 4 --reload-every 10 \
+  >"$ci/soak-asan.log" 2>&1 || { tail -n 60 "$ci/soak-asan.log"; exit 1; }
+tail -n 1 "$ci/soak-asan.log" | sed 's|^|  asan: |'
+
 step "the macro's headless entry inside FreeCAD (freecadcmd), checked by FreeCAD"
 if command -v freecadcmd >/dev/null; then
   # The shipped mug model at its default settings: what a FreeCAD user gets.

@@ -35,7 +35,7 @@ SHAPEMEND_LIBS = $(shell $(PKG_CONFIG) --libs shapemend) -Wl,-rpath,$(PREFIX)/li
 # The same flags with the archive in place of -lshapemend, so the linker cannot pick the .so.
 SHAPEMEND_STATIC_LIBS = $(patsubst -lshapemend,$(PREFIX)/lib/libshapemend.a,$(shell $(PKG_CONFIG) --static --libs shapemend))
 
-C_EXAMPLES := mesh_tool restore errors
+C_EXAMPLES := mesh_tool restore errors soak
 CXX_EXAMPLES := host
 EXAMPLES := $(C_EXAMPLES) $(CXX_EXAMPLES)
 CMAKE_DIR := $(PREFIX)/lib/cmake/shapemend
@@ -69,10 +69,10 @@ $(PREFIX)/lib/pkgconfig/shapemend.pc: shapemend.pc.in $(ROOT)/Cargo.toml Makefil
 	sed -e 's|@PREFIX@|$(PREFIX)|' -e 's|@VERSION@|$(VERSION)|' -e 's|@LIBS_PRIVATE@|$(LIBS_PRIVATE)|' $< > $@
 
 $(addprefix $(BUILD)/,$(C_EXAMPLES)): $(BUILD)/%: %.c $(INSTALLED)
-	$(CC) $(CFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_LIBS) -lm
+	$(CC) $(CFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_LIBS) -lm -pthread
 
 $(addsuffix _static,$(addprefix $(BUILD)/,$(C_EXAMPLES))): $(BUILD)/%_static: %.c $(INSTALLED)
-	$(CC) $(CFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_STATIC_LIBS)
+	$(CC) $(CFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_STATIC_LIBS) -pthread
 
 $(addprefix $(BUILD)/,$(CXX_EXAMPLES)): $(BUILD)/%: %.cpp $(INSTALLED)
 	$(CXX) $(CXXFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_LIBS) -pthread

@@ -9,6 +9,8 @@
 //! - [`model`], [`train`], [`restore`]: the networks, their training and the restore pipeline;
 //! - [`ffi`]: the stable C API.
 
+#![warn(missing_docs)]
+
 pub mod bench;
 pub mod data;
 pub mod eval;

@@ -118,6 +118,23 @@ fn bad_input_gives_a_message_not_a_crash() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("mug"));
+    // Settings are checked before anything is loaded (the model file does not exist).
+    let out = Command::new(env!("CARGO_BIN_EXE_shapemend"))
+        .args([
+            "restore",
+            "--model",
+            s(&dir.join("absent.smm")),
+            s(&garbage),
+        ])
+        .args(["-o", s(&dir.join("r.stl")), "--resolution", "3"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("grid_resolution must be between 8"),
+        "{stderr}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

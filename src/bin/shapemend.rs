@@ -330,6 +330,10 @@ enum Command {
         /// skin that the join cuts away.
         #[arg(long, default_value_t = shapemend::restore::join::DEFAULT_SLIVER)]
         join_sliver: f32,
+        /// Also cut the completion's overshoot up to this depth (model units) along the
+        /// outward normal of F's skin (see docs/METHOD.md §8); default: the sliver only.
+        #[arg(long)]
+        join_skin_depth: Option<f32>,
         /// Run every test-time training step instead of stopping when the loss on held-back
         /// samples stops falling.
         #[arg(long)]
@@ -386,6 +390,10 @@ enum Command {
         /// Confine the joined restoration by the break network (see `restore --join-margin`).
         #[arg(long)]
         join_margin: Option<f32>,
+        /// Cut the completion's overshoot over F's skin up to this depth (see `restore
+        /// --join-skin-depth`).
+        #[arg(long)]
+        join_skin_depth: Option<f32>,
         /// Output directory (eval.md, eval.csv, eval-curves.png).
         #[arg(long)]
         out: PathBuf,
@@ -636,6 +644,7 @@ fn run(command: Command) -> CliResult {
             keep_pieces,
             join_margin,
             join_sliver,
+            join_skin_depth,
             no_ttt_stop,
         } => {
             let defaults = if reference {
@@ -662,6 +671,7 @@ fn run(command: Command) -> CliResult {
                 join: JoinConfig {
                     sliver: join_sliver,
                     break_margin: join_margin.filter(|m| m.is_finite()),
+                    skin_depth: join_skin_depth,
                     ..JoinConfig::default()
                 },
                 ttt_early_stop: !no_ttt_stop,
@@ -692,6 +702,7 @@ fn run(command: Command) -> CliResult {
             up,
             no_join,
             join_margin,
+            join_skin_depth,
             out,
         } => {
             let meshes = match (manifest, mesh_root) {
@@ -727,6 +738,7 @@ fn run(command: Command) -> CliResult {
                 join_fracture: !no_join,
                 join: JoinConfig {
                     break_margin: join_margin.filter(|m| m.is_finite()),
+                    skin_depth: join_skin_depth,
                     ..defaults.join
                 },
                 ..defaults
@@ -752,6 +764,7 @@ fn run(command: Command) -> CliResult {
                 Some(&model),
                 &options,
             );
+            options.validate()?;
             eval(&config, &mut methods, &out)
         }
         Command::Render {
@@ -1442,6 +1455,7 @@ fn restore(
     device: &Device,
 ) -> CliResult {
     let start = Instant::now();
+    options.validate()?;
     let model = ModelFile::load(model_path, device)?;
     let fractured = read_mesh(fractured_path)?;
     let mut job = RestoreJob::new(model.decoder(), options);

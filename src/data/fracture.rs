@@ -982,7 +982,7 @@ pub fn fracture(
         complete,
         meshing_grid(&bounds, config.connectivity_resolution()),
     );
-    search(complete, &bounds, config, seed, &field).map(|(fracture, _)| fracture)
+    search(complete, &bounds, config, seed, &field, None).map(|(fracture, _)| fracture)
 }
 
 /// The search of [`fracture`] with the one-piece test on `field`; also returns the accepted
@@ -993,6 +993,7 @@ fn search(
     config: &FractureConfig,
     seed: u64,
     field: &NodeField,
+    shared_inside: Option<&[Vec3]>,
 ) -> Result<(Fracture, Vec<f32>), FractureError> {
     let (lo, hi) = (
         f64::from(*config.removed.start()),
@@ -1004,13 +1005,20 @@ fn search(
     } else {
         lo
     };
-    let inside = inside_points(complete, bounds, config.volume_points, &mut rng)?;
+    let drawn;
+    let inside = match shared_inside {
+        Some(points) => points,
+        None => {
+            drawn = inside_points(complete, bounds, config.volume_points, &mut rng)?;
+            &drawn[..]
+        }
+    };
     let n = inside.len();
     let (mut disconnected, mut unreachable) = (0, 0);
     for attempt in 1..=config.max_attempts {
         let mut attempt_rng = ChaCha8Rng::seed_from_u64(mix_seed(seed, u64::from(attempt)));
-        let tool = place_tool(complete, bounds, &inside, config, &mut attempt_rng);
-        let values = tool.offsetless_values(&inside);
+        let tool = place_tool(complete, bounds, inside, config, &mut attempt_rng);
+        let values = tool.offsetless_values(inside);
         let offset = count_for_fraction(target, lo, hi, n)
             .and_then(|k| offset_for_count(&values, k))
             .filter(|&o| {
@@ -1022,7 +1030,7 @@ fn search(
         };
         let tool = tool.with_offset(offset);
         // Measured with the final tool's own inside test, the one the labels will use.
-        let removed = tool.contains_batch(&inside).iter().filter(|&&t| t).count();
+        let removed = tool.contains_batch(inside).iter().filter(|&&t| t).count();
         let removed_fraction = removed as f64 / n as f64;
         if !(lo..=hi).contains(&removed_fraction) {
             unreachable += 1;
@@ -1052,6 +1060,9 @@ fn search(
 
 /// Stream of [`mix_seed`] for the labelled samples of a fracture (attempts use 1..).
 const SAMPLES_STREAM: u64 = u64::MAX;
+
+/// Stream of [`mix_seed`] for [`PreparedSolid::share_inside_points`].
+const SHARED_INSIDE_STREAM: u64 = u64::MAX - 1;
 
 /// The grid on which C, F and R are meshed: `resolution` nodes along the longest side of C's
 /// bounds, padded by one cell on every side so the surfaces close inside the grid.
@@ -1218,6 +1229,9 @@ pub struct PreparedSolid<'a> {
     complete: &'a dyn Solid,
     bounds: Aabb,
     field: NodeField,
+    /// Monte Carlo points inside C shared by every fracture ([`PreparedSolid::share_inside_points`]);
+    /// None: each fracture draws its own from its seed, as [`fracture_solid`] does.
+    shared_inside: Option<Vec<Vec3>>,
 }
 
 impl<'a> PreparedSolid<'a> {
@@ -1229,7 +1243,18 @@ impl<'a> PreparedSolid<'a> {
             complete,
             bounds,
             field,
+            shared_inside: None,
         })
+    }
+
+    /// Draws `count` points inside C once (seeded by `seed`) for every later fracture's
+    /// removed-volume estimate, instead of a fresh draw per fracture: on a mesh file a thin-walled
+    /// part needs millions of winding numbers to find them. Each fracture's estimate stays
+    /// unbiased; fractures of one solid then share their Monte Carlo error.
+    pub fn share_inside_points(&mut self, count: usize, seed: u64) -> Result<(), FractureError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(seed, SHARED_INSIDE_STREAM));
+        self.shared_inside = Some(inside_points(self.complete, &self.bounds, count, &mut rng)?);
+        Ok(())
     }
 
     /// [`fracture_solid`] with this field; `config.resolution` must be the one it was made at.
@@ -1247,7 +1272,14 @@ impl<'a> PreparedSolid<'a> {
             )));
         }
         let (fracture, meshes) = if config.connectivity_resolution() == config.resolution {
-            let (fracture, d_tool_near) = search(complete, &self.bounds, config, seed, field)?;
+            let (fracture, d_tool_near) = search(
+                complete,
+                &self.bounds,
+                config,
+                seed,
+                field,
+                self.shared_inside.as_deref(),
+            )?;
             (fracture, field.meshes(&d_tool_near))
         } else {
             let fracture = fracture(complete, config, seed)?;
@@ -1346,7 +1378,9 @@ pub fn fracture_mesh(
         .expect("one seed, one result")
 }
 
-/// [`fracture_mesh`] once per seed, sharing the mesh's winding numbers on the meshing grid.
+/// [`fracture_mesh`] once per seed, sharing the mesh's winding numbers on the meshing grid and,
+/// for two seeds or more, the Monte Carlo points inside it
+/// ([`PreparedSolid::share_inside_points`]).
 /// The outer error is about the mesh or the configuration; each fracture has its own result.
 pub fn fracture_mesh_seeds(
     mesh: &Mesh,
@@ -1359,7 +1393,11 @@ pub fn fracture_mesh_seeds(
         Similarity::normalizing_mesh(mesh, UpAxis::Y).ok_or(FractureError::DegenerateMesh)?;
     let normalized = fracture_from_input.mesh_to_model(mesh);
     let solid = WindingNumber::new(&normalized);
-    let prepared = PreparedSolid::new(&solid, config.resolution)?;
+    let mut prepared = PreparedSolid::new(&solid, config.resolution)?;
+    // One fracture draws its own points, exactly as `fracture_solid` does; several share them.
+    if let [first, _, ..] = seeds {
+        prepared.share_inside_points(config.volume_points, *first)?;
+    }
     Ok(seeds
         .iter()
         .map(|&seed| {

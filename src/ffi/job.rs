@@ -15,7 +15,6 @@ use std::sync::{Arc, Mutex, TryLockError};
 use glam::Vec3;
 use rayon::ThreadPool;
 
-use crate::model::decoder::ShapeDecoder;
 use crate::restore::fit::Part;
 use crate::restore::job::{JobError, Progress, RestoreJob, RestoreOptions};
 
@@ -63,10 +62,8 @@ pub struct shapemend_timings {
 pub struct shapemend_job {
     cancel: Arc<AtomicBool>,
     pool: ThreadPool,
+    /// Shares ownership of the model's networks, so freeing the model first is safe.
     engine: Mutex<RestoreJob<'static>>,
-    /// Keeps the networks `engine` borrows alive. Declared after `engine`, so it is dropped
-    /// after it: the borrow never outlives the networks.
-    _model: Arc<ShapeDecoder>,
 }
 
 impl shapemend_job {
@@ -86,14 +83,9 @@ impl shapemend_job {
                     format!("cannot start {threads} worker threads: {e}"),
                 )
             })?;
-        let decoder = Arc::clone(&model.decoder);
-        // SAFETY: the Arc keeps the decoder at a fixed address for as long as `_model` holds
-        // it, and `_model` is dropped after `engine` (field order), so the 'static borrow handed
-        // to the engine never dangles. Nothing mutates the decoder: jobs only read it.
-        let networks: &'static ShapeDecoder = unsafe { &*Arc::as_ptr(&decoder) };
         // The pool already bounds the threads; the engine's own pools would only nest inside it.
-        let engine = RestoreJob::new(
-            networks,
+        let engine = RestoreJob::with_shared_model(
+            Arc::clone(&model.decoder),
             RestoreOptions {
                 threads: 0,
                 ..options
@@ -103,7 +95,6 @@ impl shapemend_job {
             cancel: engine.cancel_flag(),
             pool,
             engine: Mutex::new(engine),
-            _model: decoder,
         })
     }
 

@@ -2,12 +2,15 @@
 //!
 //! A fresh handle holds the engine's defaults ([`RestoreOptions::default`], "the model's
 //! presets" of docs/C_API.md: the interactive CPU settings, not the reference's much longer
-//! iteration counts). Every value is range-checked when it is set, so a job never starts with a
-//! setting the engine would refuse halfway through.
+//! iteration counts). Every value is checked when it is set, by the engine's own validator
+//! ([`RestoreOptions::validate`]), so a job never starts with a setting the engine would refuse
+//! halfway through.
 
 use crate::geometry::UpAxis;
-use crate::restore::extract::MAX_RESOLUTION;
-use crate::restore::job::RestoreOptions;
+use crate::restore::options::{
+    MAX_GRID_RESOLUTION, MAX_ITERATIONS, MAX_POINTS_PER_ITERATION, MAX_SAMPLE_COUNT, MAX_THREADS,
+    MIN_GRID_RESOLUTION, RestoreOptions,
+};
 
 use super::guard::{check_out, guard, guard_void, write_out};
 use super::status::{FfiError, shapemend_status};
@@ -51,24 +54,16 @@ pub const SHAPEMEND_OPT_INFER_LEARNING_RATE: u32 = 102;
 /// Float option: peak learning rate of test-time training (finite, > 0, at most 10).
 pub const SHAPEMEND_OPT_TTT_LEARNING_RATE: u32 = 103;
 
-/// Largest accepted `SHAPEMEND_OPT_THREADS`.
-pub(crate) const MAX_THREADS: i64 = 1024;
-/// Largest accepted iteration or step count: a day of CPU time is far below it, a wrong value
-/// (e.g. -1 cast to unsigned) far above.
-pub(crate) const MAX_ITERATIONS: i64 = 10_000_000;
-/// Largest accepted `SHAPEMEND_OPT_POINTS_PER_ITERATION`: 16 times the default test-time
-/// training batch; larger batches need gigabytes of activations for the paper network.
-pub(crate) const MAX_POINTS_PER_ITERATION: i64 = 1 << 18;
-/// Smallest accepted `SHAPEMEND_OPT_GRID_RESOLUTION`.
-pub(crate) const MIN_GRID_RESOLUTION: i64 = 8;
-/// Largest accepted `SHAPEMEND_OPT_GRID_RESOLUTION` (the extraction's own limit).
-pub(crate) const MAX_GRID_RESOLUTION: i64 = MAX_RESOLUTION as i64;
-// The option's documentation (and so the header) names the number.
-const _: () = assert!(MAX_RESOLUTION == 1025);
-/// Largest accepted `SHAPEMEND_OPT_SAMPLE_COUNT`.
-pub(crate) const MAX_SAMPLE_COUNT: i64 = 1 << 24;
-/// Largest accepted learning rate: well past any rate that does not diverge at once.
-pub(crate) const MAX_LEARNING_RATE: f64 = 10.0;
+// The ranges are RestoreOptions::validate's (the one validator); the option docs above, and so
+// the header, name their numbers.
+const _: () = assert!(
+    MAX_THREADS == 1024
+        && MAX_ITERATIONS == 10_000_000
+        && MAX_POINTS_PER_ITERATION == 1 << 18
+        && MIN_GRID_RESOLUTION == 8
+        && MAX_GRID_RESOLUTION == 1025
+        && MAX_SAMPLE_COUNT == 1 << 24
+);
 
 /// An opaque set of restore settings.
 #[allow(non_camel_case_types)]
@@ -77,16 +72,11 @@ pub struct shapemend_options {
     pub(crate) options: RestoreOptions,
 }
 
-/// `value` as a count in `min..=max`, or an error naming the option.
-fn count_in(name: &str, value: i64, min: i64, max: i64) -> Result<usize, FfiError> {
-    if (min..=max).contains(&value) {
-        usize::try_from(value)
-            .map_err(|_| FfiError::invalid(format!("{name} {value} is too large")))
-    } else {
-        Err(FfiError::invalid(format!(
-            "{name} must be between {min} and {max}, not {value}"
-        )))
-    }
+/// `value` as a count (its range is checked by [`RestoreOptions::validate`]), or an error
+/// naming the option.
+fn count(name: &str, value: i64) -> Result<usize, FfiError> {
+    usize::try_from(value)
+        .map_err(|_| FfiError::invalid(format!("{name} must not be negative, not {value}")))
 }
 
 /// A 0/1 switch option.
@@ -101,31 +91,23 @@ fn switch(name: &str, value: i64) -> Result<bool, FfiError> {
 }
 
 impl shapemend_options {
-    /// Sets an integer option after checking key and range; nothing changes on error.
+    /// Sets an integer option after checking key and range ([`RestoreOptions::validate`]);
+    /// nothing changes on error.
     pub(crate) fn set_int(&mut self, key: u32, value: i64) -> Result<(), FfiError> {
-        let o = &mut self.options;
+        let mut next = self.options.clone();
+        let o = &mut next;
         match key {
-            SHAPEMEND_OPT_THREADS => o.threads = count_in("THREADS", value, 0, MAX_THREADS)?,
+            SHAPEMEND_OPT_THREADS => o.threads = count("THREADS", value)?,
             // Every 64-bit pattern is a valid seed; C hosts often write -1 for "all ones".
             SHAPEMEND_OPT_SEED => o.seed = value as u64,
             SHAPEMEND_OPT_INFER_ITERATIONS => {
-                o.infer_iterations = count_in("INFER_ITERATIONS", value, 1, MAX_ITERATIONS)?
+                o.infer_iterations = count("INFER_ITERATIONS", value)?
             }
-            SHAPEMEND_OPT_TTT_ITERATIONS => {
-                o.ttt_iterations = count_in("TTT_ITERATIONS", value, 0, MAX_ITERATIONS)?
-            }
+            SHAPEMEND_OPT_TTT_ITERATIONS => o.ttt_iterations = count("TTT_ITERATIONS", value)?,
             SHAPEMEND_OPT_POINTS_PER_ITERATION => {
-                o.points_per_iteration =
-                    count_in("POINTS_PER_ITERATION", value, 2, MAX_POINTS_PER_ITERATION)?
+                o.points_per_iteration = count("POINTS_PER_ITERATION", value)?
             }
-            SHAPEMEND_OPT_GRID_RESOLUTION => {
-                o.grid_resolution = count_in(
-                    "GRID_RESOLUTION",
-                    value,
-                    MIN_GRID_RESOLUTION,
-                    MAX_GRID_RESOLUTION,
-                )?
-            }
+            SHAPEMEND_OPT_GRID_RESOLUTION => o.grid_resolution = count("GRID_RESOLUTION", value)?,
             SHAPEMEND_OPT_UP_AXIS => {
                 o.up_axis = UpAxis::from_index(value).ok_or_else(|| {
                     FfiError::invalid(format!(
@@ -133,9 +115,7 @@ impl shapemend_options {
                     ))
                 })?
             }
-            SHAPEMEND_OPT_SAMPLE_COUNT => {
-                o.sample_count = count_in("SAMPLE_COUNT", value, 2, MAX_SAMPLE_COUNT)?
-            }
+            SHAPEMEND_OPT_SAMPLE_COUNT => o.sample_count = count("SAMPLE_COUNT", value)?,
             SHAPEMEND_OPT_JOIN_FRACTURE => o.join_fracture = switch("JOIN_FRACTURE", value)?,
             SHAPEMEND_OPT_KEEP_ALL_PIECES => o.keep_all_pieces = switch("KEEP_ALL_PIECES", value)?,
             SHAPEMEND_OPT_TTT_EARLY_STOP => o.ttt_early_stop = switch("TTT_EARLY_STOP", value)?,
@@ -146,25 +126,24 @@ impl shapemend_options {
             }
             key => return Err(FfiError::invalid(format!("unknown option key {key}"))),
         }
+        self.commit(next)
+    }
+
+    /// Keeps `next` if [`RestoreOptions::validate`] accepts it.
+    fn commit(&mut self, next: RestoreOptions) -> Result<(), FfiError> {
+        next.validate().map_err(|e| FfiError::invalid(e.0))?;
+        self.options = next;
         Ok(())
     }
 
-    /// Sets a float option after checking key and range; nothing changes on error.
+    /// Sets a float option after checking key and range ([`RestoreOptions::validate`]);
+    /// nothing changes on error.
     pub(crate) fn set_float(&mut self, key: u32, value: f64) -> Result<(), FfiError> {
         if !value.is_finite() {
             return Err(FfiError::invalid(format!(
                 "option {key} must be finite, not {value}"
             )));
         }
-        let learning_rate = |name: &str| {
-            if value > 0.0 && value <= MAX_LEARNING_RATE {
-                Ok(value)
-            } else {
-                Err(FfiError::invalid(format!(
-                    "{name} must be in (0, {MAX_LEARNING_RATE}], not {value}"
-                )))
-            }
-        };
         let single = |name: &str| {
             let narrowed = value as f32;
             if narrowed.is_finite() {
@@ -175,23 +154,13 @@ impl shapemend_options {
                 )))
             }
         };
-        let o = &mut self.options;
+        let mut next = self.options.clone();
+        let o = &mut next;
         match key {
-            SHAPEMEND_OPT_TTT_ALPHA => {
-                if value < 0.0 {
-                    return Err(FfiError::invalid(format!(
-                        "TTT_ALPHA must not be negative, not {value}"
-                    )));
-                }
-                o.ttt_alpha = single("TTT_ALPHA")?;
-            }
+            SHAPEMEND_OPT_TTT_ALPHA => o.ttt_alpha = single("TTT_ALPHA")?,
             SHAPEMEND_OPT_CLEARANCE => o.clearance = single("CLEARANCE")?,
-            SHAPEMEND_OPT_INFER_LEARNING_RATE => {
-                o.infer_learning_rate = learning_rate("INFER_LEARNING_RATE")?
-            }
-            SHAPEMEND_OPT_TTT_LEARNING_RATE => {
-                o.ttt_learning_rate = learning_rate("TTT_LEARNING_RATE")?
-            }
+            SHAPEMEND_OPT_INFER_LEARNING_RATE => o.infer_learning_rate = value,
+            SHAPEMEND_OPT_TTT_LEARNING_RATE => o.ttt_learning_rate = value,
             key if int_key(key) => {
                 return Err(FfiError::invalid(format!(
                     "option {key} takes an integer: use shapemend_options_set_int"
@@ -199,7 +168,7 @@ impl shapemend_options {
             }
             key => return Err(FfiError::invalid(format!("unknown option key {key}"))),
         }
-        Ok(())
+        self.commit(next)
     }
 }
 
@@ -287,6 +256,7 @@ pub unsafe extern "C" fn shapemend_options_free(o: *mut shapemend_options) {
 mod tests {
     use super::*;
     use crate::ffi::status::*;
+    use crate::restore::options::MAX_LEARNING_RATE;
     use std::ptr::null_mut;
 
     fn new_options() -> *mut shapemend_options {
@@ -366,14 +336,17 @@ mod tests {
         let set_float = |key, value| unsafe { shapemend_options_set_float(o, key, value) };
         for (key, value) in [
             (SHAPEMEND_OPT_THREADS, -1),
-            (SHAPEMEND_OPT_THREADS, MAX_THREADS + 1),
+            (SHAPEMEND_OPT_THREADS, MAX_THREADS as i64 + 1),
             (SHAPEMEND_OPT_INFER_ITERATIONS, 0),
-            (SHAPEMEND_OPT_INFER_ITERATIONS, MAX_ITERATIONS + 1),
+            (SHAPEMEND_OPT_INFER_ITERATIONS, MAX_ITERATIONS as i64 + 1),
             (SHAPEMEND_OPT_TTT_ITERATIONS, -5),
             (SHAPEMEND_OPT_POINTS_PER_ITERATION, 0),
             (SHAPEMEND_OPT_POINTS_PER_ITERATION, 1),
             (SHAPEMEND_OPT_GRID_RESOLUTION, 7),
-            (SHAPEMEND_OPT_GRID_RESOLUTION, MAX_GRID_RESOLUTION + 1),
+            (
+                SHAPEMEND_OPT_GRID_RESOLUTION,
+                MAX_GRID_RESOLUTION as i64 + 1,
+            ),
             (SHAPEMEND_OPT_UP_AXIS, 3),
             (SHAPEMEND_OPT_UP_AXIS, -1),
             (SHAPEMEND_OPT_SAMPLE_COUNT, 1),

@@ -18,14 +18,18 @@ use super::extract::{
     largest_components, offset_solid_mesh,
 };
 use super::fit::{FitConfig, Latents, ObservedSamples, OptimiseError, Part, fit_latents};
-use super::join::{FractureJoin, JoinConfig, piece_with_most_restoration};
+use super::join::{FractureJoin, piece_with_most_restoration};
+pub use super::options::{
+    FAST_GRID_RESOLUTION, FAST_INFER_ITERATIONS, FAST_POINTS_PER_ITERATION, FAST_SAMPLE_COUNT,
+    FAST_TTT_ITERATIONS, FAST_TTT_LEARNING_RATE, InvalidOptions, RestoreOptions,
+};
 use super::ttt::{DEFAULT_HOLDOUT_FRACTION, TttConfig, test_time_train};
 use crate::geometry::sampling::{sample_box, sample_near_surface};
 use crate::geometry::transform::MODEL_DOMAIN_HALF_EXTENT;
 use crate::geometry::winding::WindingNumber;
-use crate::geometry::{Aabb, Mesh, Occupancy, Similarity, UpAxis};
+use crate::geometry::{Aabb, Mesh, Occupancy, Similarity};
 use crate::model::decoder::ShapeDecoder;
-use crate::model::fused::{FusedDecoderPair, FusedWorkspace, Kernel};
+use crate::model::fused::{FusedDecoderPair, FusedWorkspace};
 
 /// Share of the mesh samples drawn uniformly in the model domain; the rest lie near the surface.
 const UNIFORM_SAMPLE_SHARE: f64 = 0.2;
@@ -37,116 +41,6 @@ const NEAR_SURFACE_SIGMA: f32 = 0.01;
 /// decoders leave blobs away from the break that a user would not print). An enclosed void's
 /// surface is a piece of its own and is dropped with the rest, so a single piece is solid.
 const SINGLE_PIECE: f32 = 1.0;
-
-/// Settings of a job. The defaults are the interactive CPU settings (a few seconds per stage on
-/// two cores with the `cpu` preset, measured in README.md); [`RestoreOptions::reference`] gives the
-/// reference's iteration counts, point counts and grid (METHOD.md §4–5, §7).
-#[derive(Debug, Clone, PartialEq)]
-pub struct RestoreOptions {
-    /// Worker threads for sampling and the clearance offset; 0 uses rayon's global pool (all
-    /// cores). The network evaluations use the model device's own threads, and the meshing
-    /// inside an extraction runs on the global pool because the progress callback (a C
-    /// function pointer with user data, typically) cannot be sent to another pool's threads.
-    pub threads: usize,
-    /// Seed of the samples, the initial codes, the draws and the dropout masks.
-    pub seed: u64,
-    /// Adam iterations of the latent fit.
-    pub infer_iterations: usize,
-    /// Test-time training steps; 0 skips test-time training.
-    pub ttt_iterations: usize,
-    /// Observed points drawn per fit iteration and per test-time training step.
-    pub points_per_iteration: usize,
-    /// Nodes per axis of the extraction grid (also of the clearance offset's grid).
-    pub grid_resolution: usize,
-    /// The caller's up axis.
-    pub up_axis: UpAxis,
-    /// Weight α of the pseudo-label term of test-time training.
-    pub ttt_alpha: f32,
-    /// Offset of the restoration's surface in caller units; negative shrinks it so a printed
-    /// part fits into the break. 0 leaves it as extracted.
-    pub clearance: f32,
-    /// Initial learning rate of the latent fit.
-    pub infer_learning_rate: f64,
-    /// Peak learning rate of test-time training; the rest of its schedule scales with it.
-    pub ttt_learning_rate: f64,
-    /// Points sampled from a fractured mesh (20 % uniform, 80 % near its surface).
-    pub sample_count: usize,
-    /// Which implementation runs the fit, test-time training and extraction
-    /// ([`Kernel::Auto`]: the fused CPU kernel for a decoder pair on the CPU).
-    pub kernel: Kernel,
-    /// Join the restoration to the fractured mesh ([`super::join`]): the predicted completion
-    /// minus the user's F, without slivers over F's skin, so the part meets F's fracture face
-    /// exactly. Off, or with occupancy input (no mesh to join to), the restoration is the
-    /// networks' o_C·(1 − o_B).
-    pub join_fracture: bool,
-    /// Settings of the join (sliver thickness, dilation of the break network's region).
-    pub join: JoinConfig,
-    /// Keep every piece of the restoration (specks included) instead of the largest one only.
-    pub keep_all_pieces: bool,
-    /// Stop test-time training when the loss on held-back observed points stops falling and
-    /// keep its best state ([`super::ttt`]); off runs every step and keeps the last.
-    pub ttt_early_stop: bool,
-}
-
-/// Latent-fit iterations of the interactive settings (reference 1600).
-pub const FAST_INFER_ITERATIONS: usize = 150;
-/// Test-time training steps of the interactive settings (reference 3000).
-pub const FAST_TTT_ITERATIONS: usize = 60;
-/// Points per fit iteration and TTT step of the interactive settings (reference 8000 / 16384).
-pub const FAST_POINTS_PER_ITERATION: usize = 4096;
-/// Grid nodes per axis of the interactive settings: 128 cells (reference 256).
-pub const FAST_GRID_RESOLUTION: usize = 129;
-/// Samples drawn from a fractured mesh by the interactive settings.
-pub const FAST_SAMPLE_COUNT: usize = 100_000;
-/// Peak test-time training rate of the interactive settings (reference 5e-3 over 3000 steps;
-/// with 60 steps and a 6-step warm-up that rate wrecks the fitted networks: on the shipped mug
-/// example CD(R) ×1e-4 was empty at 5e-3, 145 at 1e-3, 73 at 2e-4 against 106 without TTT).
-pub const FAST_TTT_LEARNING_RATE: f64 = 2e-4;
-
-impl Default for RestoreOptions {
-    fn default() -> Self {
-        Self {
-            infer_iterations: FAST_INFER_ITERATIONS,
-            ttt_iterations: FAST_TTT_ITERATIONS,
-            points_per_iteration: FAST_POINTS_PER_ITERATION,
-            grid_resolution: FAST_GRID_RESOLUTION,
-            sample_count: FAST_SAMPLE_COUNT,
-            ttt_learning_rate: FAST_TTT_LEARNING_RATE,
-            ..Self::reference()
-        }
-    }
-}
-
-impl RestoreOptions {
-    /// The reference settings: those of [`FitConfig`], [`TttConfig`] and [`ExtractConfig`]
-    /// defaults (1600 fit iterations of 8000 points, 3000 TTT steps, a 257³ grid) and 500k
-    /// samples of a fractured mesh. One point count serves both stages, so TTT steps draw 8000
-    /// points here, not the reference's 16384.
-    pub fn reference() -> Self {
-        let fit = FitConfig::default();
-        let ttt = TttConfig::default();
-        let extract = ExtractConfig::default();
-        Self {
-            threads: 0,
-            seed: fit.seed,
-            infer_iterations: fit.iterations,
-            ttt_iterations: ttt.steps,
-            points_per_iteration: fit.points_per_iteration,
-            grid_resolution: extract.resolution,
-            up_axis: UpAxis::default(),
-            ttt_alpha: ttt.alpha,
-            clearance: 0.0,
-            infer_learning_rate: fit.learning_rate,
-            ttt_learning_rate: ttt.peak_lr,
-            sample_count: 500_000,
-            kernel: fit.kernel,
-            join_fracture: true,
-            join: JoinConfig::default(),
-            keep_all_pieces: false,
-            ttt_early_stop: true,
-        }
-    }
-}
 
 /// A stage of the pipeline, numbered as the C API's `SHAPEMEND_STAGE_*`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -261,16 +155,47 @@ enum State {
 /// the parts wanted.
 #[derive(Debug)]
 pub struct RestoreJob<'m> {
-    model: &'m ShapeDecoder,
+    model: ModelRef<'m>,
     options: RestoreOptions,
     state: State,
     cancel: Arc<AtomicBool>,
     timings: StageTimings,
 }
 
+/// The job's model: borrowed from the caller, or shared with other owners (the C API's jobs,
+/// which outlive any borrow).
+#[derive(Debug, Clone)]
+enum ModelRef<'m> {
+    Borrowed(&'m ShapeDecoder),
+    Shared(Arc<ShapeDecoder>),
+}
+
+impl std::ops::Deref for ModelRef<'_> {
+    type Target = ShapeDecoder;
+
+    fn deref(&self) -> &ShapeDecoder {
+        match self {
+            Self::Borrowed(model) => model,
+            Self::Shared(model) => model,
+        }
+    }
+}
+
+impl RestoreJob<'static> {
+    /// A job that shares ownership of `model` (it lives as long as the job needs it).
+    pub fn with_shared_model(model: Arc<ShapeDecoder>, options: RestoreOptions) -> Self {
+        Self::with_model(ModelRef::Shared(model), options)
+    }
+}
+
 impl<'m> RestoreJob<'m> {
-    /// A job without input that will restore with `model` and `options`.
+    /// A job without input that will restore with `model` and `options`. The options are
+    /// checked ([`RestoreOptions::validate`]) when input is set, before any work.
     pub fn new(model: &'m ShapeDecoder, options: RestoreOptions) -> Self {
+        Self::with_model(ModelRef::Borrowed(model), options)
+    }
+
+    fn with_model(model: ModelRef<'m>, options: RestoreOptions) -> Self {
         Self {
             model,
             options,
@@ -283,6 +208,13 @@ impl<'m> RestoreJob<'m> {
     /// The job's settings.
     pub fn options(&self) -> &RestoreOptions {
         &self.options
+    }
+
+    /// [`RestoreOptions::validate`] as a job error.
+    fn check_options(&self) -> Result<(), JobError> {
+        self.options
+            .validate()
+            .map_err(|e| JobError::InvalidInput(format!("options: {e}")))
     }
 
     /// The flag that cancels the job from anywhere (another thread included): set it to `true`
@@ -309,6 +241,7 @@ impl<'m> RestoreJob<'m> {
     /// near the surface, each labelled by the mesh's winding number. Drops any earlier fit.
     pub fn set_fractured_mesh(&mut self, mesh: &Mesh) -> Result<(), JobError> {
         let started = Instant::now();
+        self.check_options()?;
         mesh.validate()
             .map_err(|e| JobError::InvalidInput(format!("fractured mesh: {e}")))?;
         if mesh.is_empty() {
@@ -316,11 +249,6 @@ impl<'m> RestoreJob<'m> {
         }
         let frame = Similarity::normalizing_mesh(mesh, self.options.up_axis)
             .ok_or_else(|| JobError::InvalidInput("the fractured mesh has no extent".into()))?;
-        if self.options.sample_count < 2 {
-            return Err(JobError::InvalidInput(
-                "sample_count must be at least 2".into(),
-            ));
-        }
         let model_mesh = frame.mesh_to_model(mesh);
         let uniform_count =
             ((self.options.sample_count as f64 * UNIFORM_SAMPLE_SHARE).round() as usize).max(1);
@@ -368,6 +296,7 @@ impl<'m> RestoreJob<'m> {
         occupancy: &[f32],
     ) -> Result<(), JobError> {
         let started = Instant::now();
+        self.check_options()?;
         if points.len() != occupancy.len() {
             return Err(JobError::InvalidInput(format!(
                 "{} points with {} occupancies",
@@ -430,7 +359,7 @@ impl<'m> RestoreJob<'m> {
         };
         let started = Instant::now();
         let result = fit_latents(
-            self.model,
+            &self.model,
             &input.observed,
             &config,
             &mut optimiser_callback(Stage::Infer, &self.cancel, progress),
@@ -491,7 +420,7 @@ impl<'m> RestoreJob<'m> {
         };
         let started = Instant::now();
         let result = test_time_train(
-            self.model,
+            &self.model,
             fitted,
             &input.observed,
             &config,
@@ -533,7 +462,7 @@ impl<'m> RestoreJob<'m> {
         }
         let (decoder, latents) = match tuned {
             Some(tuned) => (&tuned.0, &tuned.1),
-            None => (self.model, fitted),
+            None => (&*self.model, fitted),
         };
         let config = ExtractConfig {
             resolution: self.options.grid_resolution,
@@ -696,6 +625,7 @@ fn optimiser_callback<'c>(
 mod tests {
     use super::*;
     use crate::geometry::GridSpec;
+    use crate::geometry::UpAxis;
     use crate::geometry::marching_cubes::mesh_solid;
     use crate::geometry::{Occupancy, Solid};
     use crate::train::test_support::trained_tiny;

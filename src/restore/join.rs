@@ -49,7 +49,17 @@ pub struct JoinConfig {
     /// restoration to it (`None`, the default: no confinement, the restoration is all of
     /// Ĉ \ F but the slivers).
     pub break_margin: Option<f32>,
+    /// Depth of the overshoot over F's skin that is cut along the skin's outward normal
+    /// (`None`: only the `sliver`). A triangle is fracture face only where Ĉ also reaches this
+    /// far past it, and Ĉ is cut up to this distance from a skin triangle inside the cone of
+    /// [`SKIN_CONE_COS`] around its outward normal: a true restoration meets F's skin only
+    /// sideways (it continues the surface), never on its outer side.
+    pub skin_depth: Option<f32>,
 }
+
+/// Cosine of the half-angle (45°) of the cone around a skin triangle's outward normal in which
+/// [`JoinConfig::skin_depth`] cuts.
+pub const SKIN_CONE_COS: f32 = std::f32::consts::FRAC_1_SQRT_2;
 
 /// Default [`JoinConfig::sliver`]: 2 % of the fractured part's longest side.
 pub const DEFAULT_SLIVER: f32 = 0.02;
@@ -63,6 +73,7 @@ impl Default for JoinConfig {
             sliver: DEFAULT_SLIVER,
             ramp: DEFAULT_RAMP,
             break_margin: None,
+            skin_depth: None,
         }
     }
 }
@@ -93,6 +104,8 @@ pub struct FractureJoin {
     fractured: Arc<WindingNumber>,
     /// Per triangle of `fractured` (its own order): true on the fracture face.
     fracture_face: Vec<bool>,
+    /// Per triangle: its outward unit normal (zero for a degenerate triangle).
+    outward: Vec<Vec3>,
     config: JoinConfig,
 }
 
@@ -111,6 +124,7 @@ impl FractureJoin {
             sliver: positive(config.sliver, defaults.sliver),
             ramp: positive(config.ramp, defaults.ramp),
             break_margin: config.break_margin.filter(|m| m.is_finite()),
+            skin_depth: config.skin_depth.filter(|d| d.is_finite() && *d > 0.0),
         };
         let triangles = fractured.triangles();
         // The outer side of a triangle is found by the inside test, not its winding order,
@@ -130,21 +144,34 @@ impl FractureJoin {
                 Some((centroid, outward))
             })
             .collect();
-        let probes: Vec<Vec3> = normals
-            .iter()
-            .map(|n| n.map_or(Vec3::ZERO, |(c, out)| c + config.sliver * out))
-            .collect();
-        let (complete, break_) = networks(&probes);
-        let fracture_face = normals
+        let probes_at = |depth: f32| -> Vec<Vec3> {
+            normals
+                .iter()
+                .map(|n| n.map_or(Vec3::ZERO, |(c, out)| c + depth * out))
+                .collect()
+        };
+        let (complete, break_) = networks(&probes_at(config.sliver));
+        let mut fracture_face: Vec<bool> = normals
             .iter()
             .zip(complete.iter().zip(&break_))
             .map(|(n, (&c, &b))| {
                 n.is_some() && c >= 0.5 && break_gate(b, config.break_margin) >= 0.5
             })
             .collect();
+        if let Some(depth) = config.skin_depth.filter(|&d| d > config.sliver) {
+            let (deep, _) = networks(&probes_at(depth));
+            for (face, &c) in fracture_face.iter_mut().zip(&deep) {
+                *face &= c >= 0.5;
+            }
+        }
+        let outward = normals
+            .iter()
+            .map(|n| n.map_or(Vec3::ZERO, |(_, out)| out))
+            .collect();
         Self {
             fractured,
             fracture_face,
+            outward,
             config,
         }
     }
@@ -190,7 +217,7 @@ impl FractureJoin {
                 if c < SKIP_BELOW {
                     return c;
                 }
-                let (triangle, _, distance) = self.fractured.closest_triangle(p);
+                let (triangle, closest, distance) = self.fractured.closest_triangle(p);
                 if !distance.is_finite() {
                     return c;
                 }
@@ -200,6 +227,12 @@ impl FractureJoin {
                 let mut value = c.min(ramp(distance));
                 if !self.fracture_face[triangle] {
                     value = value.min(ramp(distance - self.config.sliver));
+                    if let Some(depth) = self.config.skin_depth {
+                        let along = (p - closest).dot(self.outward[triangle]);
+                        if along >= SKIN_CONE_COS * distance {
+                            value = value.min(ramp(distance - depth));
+                        }
+                    }
                 }
                 value
             })

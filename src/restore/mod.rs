@@ -5,4 +5,5 @@ pub mod extract;
 pub mod fit;
 pub mod job;
 pub mod join;
+pub mod options;
 pub mod ttt;

@@ -613,3 +613,43 @@ fn a_real_mesh_breaks_into_watertight_parts() {
     }
     assert!(out.samples.validate().is_ok());
 }
+
+#[test]
+fn several_fractures_of_one_mesh_share_its_field_and_stay_in_range() {
+    let mesh = ball_mesh(Vec3::new(3.0, 1.0, -2.0), 2.0);
+    let config = FractureConfig {
+        resolution: 40,
+        volume_points: 8000,
+        samples: 3000,
+        ..FractureConfig::DATASET_1
+    };
+    let outputs = fracture_mesh_seeds(&mesh, &config, &[7, 8, 9]).unwrap();
+    assert_eq!(outputs.len(), 3);
+    let mut tools = Vec::new();
+    for output in outputs {
+        let output = output.unwrap();
+        assert!(
+            config
+                .removed
+                .contains(&(output.summary.removed_fraction as f32))
+        );
+        assert!(!output.fractured.is_empty() && !output.restoration.is_empty());
+        tools.push(output.fracture.tool.centre);
+    }
+    assert!(
+        tools[0] != tools[1] && tools[1] != tools[2],
+        "each seed its own fracture"
+    );
+    // One seed is exactly `fracture_mesh` (its own inside points, as before).
+    let single = fracture_mesh_seeds(&mesh, &config, &[7])
+        .unwrap()
+        .pop()
+        .unwrap()
+        .unwrap();
+    let direct = fracture_mesh(&mesh, &config, 7).unwrap();
+    assert_eq!(
+        single.summary.removed_fraction,
+        direct.summary.removed_fraction
+    );
+    assert_eq!(single.fractured.positions, direct.fractured.positions);
+}
