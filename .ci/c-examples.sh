@@ -155,6 +155,10 @@ python3 examples-c/freecad_macro.py "$model" "$fractured" "$ci/macro-cancelled.s
   --iterations 15 --ttt 2 --resolution 33 --samples 3000 --max-steps 3 || rc=$?
 [ "$rc" -eq 3 ] || { echo "c-examples: the macro's cancel gave $rc, expected 3"; exit 1; }
 
+step "faults (model file damaged while loaded, unwritable save, grid beyond memory) under valgrind"
+mkdir -p "$ci/scratch-faults" "$ci/scratch-faults_static"
+pair 0 faults "$model" "$fractured" "$ci/scratch-@"
+
 step "soak: 500 jobs on one shared model from 4 threads (cancels, reloads, every part)"
 "$bin/soak" "$model" "$fractured" --jobs 500 --workers 4 --reload-every 100 >"$ci/soak.log" 2>&1 \
   || { tail -n 40 "$ci/soak.log"; exit 1; }

@@ -35,7 +35,7 @@ SHAPEMEND_LIBS = $(shell $(PKG_CONFIG) --libs shapemend) -Wl,-rpath,$(PREFIX)/li
 # The same flags with the archive in place of -lshapemend, so the linker cannot pick the .so.
 SHAPEMEND_STATIC_LIBS = $(patsubst -lshapemend,$(PREFIX)/lib/libshapemend.a,$(shell $(PKG_CONFIG) --static --libs shapemend))
 
-C_EXAMPLES := mesh_tool restore errors soak
+C_EXAMPLES := mesh_tool restore errors soak faults
 CXX_EXAMPLES := host
 EXAMPLES := $(C_EXAMPLES) $(CXX_EXAMPLES)
 CMAKE_DIR := $(PREFIX)/lib/cmake/shapemend

@@ -125,6 +125,7 @@ impl From<crate::restore::job::JobError> for FfiError {
             E::Optimise(O::Diverged(_)) | E::Extract(X::NonFiniteOccupancy { .. }) => {
                 SHAPEMEND_ERR_EMPTY_RESULT
             }
+            E::Extract(X::TooLarge { .. }) => SHAPEMEND_ERR_OUT_OF_MEMORY,
             // Codes, weights and meshes the library made itself that do not fit: a bug.
             E::Optimise(O::Model(_))
             | E::Extract(X::EvaluatorLength { .. } | X::InvalidMesh(_)) => SHAPEMEND_ERR_INTERNAL,

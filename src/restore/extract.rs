@@ -54,6 +54,59 @@ pub enum ExtractError {
     /// The mesh handed to an offset is not a valid mesh.
     #[error("invalid mesh: {0}")]
     InvalidMesh(#[from] MeshError),
+    /// The grid would need more memory than the machine has available (or than
+    /// `SHAPEMEND_MEMORY_LIMIT_MB` allows), so it is refused before anything is allocated.
+    #[error(
+        "a grid of {nodes} nodes needs about {needed_mb} MB, more than the {available_mb} MB available"
+    )]
+    TooLarge {
+        /// Nodes of the grid.
+        nodes: usize,
+        /// Estimated bytes the extraction needs, in MB.
+        needed_mb: u64,
+        /// The memory it may use, in MB.
+        available_mb: u64,
+    },
+}
+
+/// Bytes an extraction holds per grid node: the f32 field, the evaluated flags, the refinement
+/// masks and marching cubes' per-layer tables, rounded up.
+const BYTES_PER_GRID_NODE: u64 = 8;
+
+/// Environment variable capping the memory (in MB) a grid may plan for; without it, the
+/// machine's available memory (`MemAvailable` of /proc/meminfo) is the cap, and where that is
+/// unknown nothing is checked.
+pub const MEMORY_LIMIT_VARIABLE: &str = "SHAPEMEND_MEMORY_LIMIT_MB";
+
+/// The memory a grid may use, in MB: [`MEMORY_LIMIT_VARIABLE`] when set to a number, else the
+/// available memory, else None (no check).
+fn memory_budget_mb() -> Option<u64> {
+    if let Some(limit) = std::env::var(MEMORY_LIMIT_VARIABLE)
+        .ok()
+        .and_then(|v| v.trim().parse::<u64>().ok())
+    {
+        return Some(limit);
+    }
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024)
+}
+
+/// Refuses a grid of `nodes` nodes whose estimated memory exceeds `budget_mb` (None: no check).
+fn check_grid_memory(nodes: usize, budget_mb: Option<u64>) -> Result<(), ExtractError> {
+    let Some(available_mb) = budget_mb else {
+        return Ok(());
+    };
+    let needed_mb = (nodes as u64).saturating_mul(BYTES_PER_GRID_NODE) >> 20;
+    if needed_mb > available_mb {
+        return Err(ExtractError::TooLarge {
+            nodes,
+            needed_mb,
+            available_mb,
+        });
+    }
+    Ok(())
 }
 
 /// Settings of an extraction over the cube `[-half_extent, half_extent]³` of the model frame.
@@ -141,7 +194,7 @@ impl ExtractConfig {
                 "near_iso_margin must be finite and not negative",
             ));
         }
-        Ok(())
+        check_grid_memory(self.grid().node_count(), memory_budget_mb())
     }
 }
 
@@ -612,6 +665,7 @@ pub fn offset_solid_mesh(
     if !(spacing > 0.0 && spacing.is_finite()) {
         return Err(ExtractError::InvalidMesh(MeshError::Empty));
     }
+    check_grid_memory(resolution.pow(3), memory_budget_mb())?;
     let margin = Vec3::splat(spacing);
     let grid = GridSpec::covering(bounds.min - margin, bounds.max + margin, spacing);
     let solid = OffsetSolid {
@@ -842,6 +896,19 @@ mod tests {
             extract_multires(&cfg, &mut never, &mut |_, _| false),
             Err(ExtractError::Cancelled)
         );
+    }
+
+    #[test]
+    fn a_grid_beyond_the_memory_budget_is_refused_before_allocating() {
+        // 1025³ nodes need about 8 GB.
+        let nodes = 1025usize.pow(3);
+        assert!(matches!(
+            check_grid_memory(nodes, Some(1024)),
+            Err(ExtractError::TooLarge { needed_mb, available_mb: 1024, .. }) if needed_mb > 8000
+        ));
+        assert_eq!(check_grid_memory(nodes, Some(1 << 20)), Ok(()));
+        assert_eq!(check_grid_memory(nodes, None), Ok(()));
+        assert_eq!(check_grid_memory(129usize.pow(3), Some(64)), Ok(()));
     }
 
     #[test]
