@@ -291,6 +291,24 @@ def model_seeds():
     write("model_bytes", "replace-no-break.smm", model_file(complete, None, "vase\u00e9", rng))
 
 
+def api_sequence_seeds():
+    """Programs of the api_sequence target (fuzz/src/api_sequence.rs): op, slot, then the
+    op's own bytes. A happy path with every stage and a cancel, occupancy input, and a program
+    of invalid calls and values."""
+    u64 = lambda v: struct.pack(">Q", v & 0xFFFFFFFFFFFFFFFF)
+    happy = bytes([0, 0, 4, 0, 0, 6, 0, 0, 8, 0, 0, 0, 9, 0, 0, 12, 0, 13, 0, 2, 13, 0, 0,
+                   14, 0, 2, 14, 0, 1, 13, 0, 1, 11, 0, 14, 0, 0, 5, 0, 13, 0, 1, 15, 0])
+    write("api_sequence", "happy-path.bin", happy)
+    occupancy = bytes([0, 1, 4, 1, 0, 8, 1, 1, 1, 10, 1, 0, 11, 1, 13, 1, 2, 10, 1, 2,
+                       10, 1, 1, 13, 1, 0, 9, 1, 0, 11, 1, 15, 1])
+    write("api_sequence", "occupancy.bin", occupancy)
+    invalid = (bytes([11, 0, 1, 0, 3, 0]) + u64(5) + bytes([0, 0, 1, 0, 6, 7]) + u64(-1)
+               + bytes([1, 0, 5, 2]) + u64(0) + bytes([2, 0, 5, 0]) + u64(0)
+               + bytes([2, 0, 4, 4]) + u64(0) + bytes([6, 1, 1, 6, 2, 2, 6, 0, 3, 8, 1, 1, 0])
+               + bytes([4, 1, 3]) + u64(1234) + bytes([8, 0, 0, 0, 11, 0, 13, 0, 5, 14, 0, 0]))
+    write("api_sequence", "invalid-calls.bin", invalid)
+
+
 if __name__ == "__main__":
     stl_seeds()
     obj_seeds()
@@ -298,3 +316,4 @@ if __name__ == "__main__":
     off_seeds()
     threemf_seeds()
     model_seeds()
+    api_sequence_seeds()

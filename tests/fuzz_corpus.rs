@@ -87,3 +87,58 @@ fn seeds_are_accepted_by_their_loaders() {
         "seeds their loader rejects: {rejected:#?}"
     );
 }
+
+/// Random programs for the call-sequence target, without coverage guidance: a few hundred in
+/// every test run, and as many as fit in `SHAPEMEND_FUZZ_SECONDS` seconds when that is set
+/// (`SHAPEMEND_FUZZ_SECONDS=600 cargo test --release --test fuzz_corpus random -- --nocapture`).
+/// A program that breaks a promise of the C API panics and is printed as hex, to be kept in
+/// `fuzz/regressions/api_sequence/` once fixed.
+#[test]
+fn random_api_sequences_keep_the_contract() {
+    let seconds: Option<u64> = std::env::var("SHAPEMEND_FUZZ_SECONDS")
+        .ok()
+        .and_then(|v| v.parse().ok());
+    let start = std::time::Instant::now();
+    let mut state = 0x5eed_u64;
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 33) as u8
+    };
+    let mut executions = 0u64;
+    loop {
+        let length = 8 + usize::from(next()) % 120;
+        // Programs start by making handles often enough to reach the job states.
+        let mut program: Vec<u8> = vec![0, 0, 4, 0, 0, 6, 0, 0, 8, 0, 0, 0];
+        if next() % 4 == 0 {
+            program.clear();
+        }
+        program.extend((0..length).map(|_| next()));
+        let outcome = catch_unwind(AssertUnwindSafe(|| {
+            harness::TARGETS
+                .iter()
+                .find(|(name, _)| *name == "api_sequence")
+                .expect("the target exists")
+                .1
+                .run(&program)
+        }));
+        executions += 1;
+        if outcome.is_err() {
+            let hex: String = program.iter().map(|b| format!("{b:02x}")).collect();
+            panic!("program {hex} broke the contract (after {executions} executions)");
+        }
+        let done = match seconds {
+            Some(limit) => start.elapsed().as_secs() >= limit,
+            None => executions >= 300,
+        };
+        if done {
+            break;
+        }
+    }
+    println!(
+        "{executions} random call sequences in {:.1} s, {} stages completed",
+        start.elapsed().as_secs_f64(),
+        harness::stages_completed()
+    );
+}

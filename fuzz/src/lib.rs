@@ -40,14 +40,19 @@ use shapemend::restore::job::{RestoreJob, RestoreOptions};
 use zip::CompressionMethod;
 use zip::write::SimpleFileOptions;
 
+#[path = "api_sequence.rs"]
+mod api_sequence;
+pub use api_sequence::{api_sequence, stages_completed};
+
 /// The fuzz targets, by the name of their corpus folder, and the format each reads.
-pub const TARGETS: [(&str, Target); 6] = [
+pub const TARGETS: [(&str, Target); 7] = [
     ("model_bytes", Target::Model),
     ("mesh_stl", Target::Mesh(MeshFormat::Stl)),
     ("mesh_obj", Target::Mesh(MeshFormat::Obj)),
     ("mesh_ply", Target::Mesh(MeshFormat::Ply)),
     ("mesh_off", Target::Mesh(MeshFormat::Off)),
     ("mesh_3mf", Target::Mesh(MeshFormat::ThreeMf)),
+    ("api_sequence", Target::ApiSequence),
 ];
 
 /// What a fuzz target feeds its bytes to.
@@ -57,6 +62,8 @@ pub enum Target {
     Model,
     /// A mesh file in one format, as `shapemend_mesh_load` reads it.
     Mesh(MeshFormat),
+    /// A program of C API calls ([`api_sequence`]).
+    ApiSequence,
 }
 
 impl Target {
@@ -64,6 +71,7 @@ impl Target {
     pub fn run(self, data: &[u8]) {
         match self {
             Target::Model => model_bytes(data),
+            Target::ApiSequence => api_sequence(data),
             Target::Mesh(MeshFormat::ThreeMf) => {
                 mesh_bytes(data, MeshFormat::ThreeMf);
                 if let Some(package) = threemf_package(data) {
@@ -80,6 +88,8 @@ impl Target {
     pub fn accepts(self, data: &[u8]) -> bool {
         match self {
             Target::Model => ModelFile::load_from_bytes(data, &Device::flex()).is_ok(),
+            // Every byte string is a program.
+            Target::ApiSequence => true,
             Target::Mesh(MeshFormat::ThreeMf) => {
                 read_mesh_bytes(data, MeshFormat::ThreeMf).is_ok()
                     || threemf_package(data)
