@@ -21,6 +21,9 @@ VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' $(ROOT)/Cargo.toml | head
 LIBS_PRIVATE := -lgcc_s -lutil -lrt -lpthread -lm -ldl -lc
 CMAKE_LIBS_PRIVATE := $(subst $() ,;,$(patsubst -l%,%,$(LIBS_PRIVATE)))
 CARGO_PROFILE_FLAG := $(if $(filter release,$(PROFILE)),--release,)
+# The release build keeps line tables for backtraces (178 MB shared library); the installed copy
+# drops them (10 MB). STRIP= keeps them.
+STRIP ?= strip --strip-debug
 SOURCES := $(shell find $(ROOT)/src -name '*.rs') $(ROOT)/Cargo.toml $(ROOT)/build.rs
 
 CC ?= cc
@@ -58,11 +61,13 @@ $(PREFIX)/include/shapemend.h: $(ROOT)/include/shapemend.h
 # Real file name with the full version, the SONAME link for the loader, the dev link for -l.
 $(PREFIX)/lib/libshapemend.so.$(VERSION): $(LIBDIR)/libshapemend.so
 	install -D -m 755 $< $@
+	$(if $(STRIP),$(STRIP) $@)
 	ln -sf libshapemend.so.$(VERSION) $(PREFIX)/lib/libshapemend.so.0
 	ln -sf libshapemend.so.0 $(PREFIX)/lib/libshapemend.so
 
 $(PREFIX)/lib/libshapemend.a: $(LIBDIR)/libshapemend.a
 	install -D -m 644 $< $@
+	$(if $(STRIP),$(STRIP) $@)
 
 $(PREFIX)/lib/pkgconfig/shapemend.pc: shapemend.pc.in $(ROOT)/Cargo.toml Makefile
 	mkdir -p $(dir $@)
