@@ -315,3 +315,82 @@ fn a_folder_of_own_meshes_trains_and_evaluates_a_model() {
     assert!(table.contains("2 mesh objects"), "{table}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The own-meshes path on the real Cup and Mug files (skipped where ../shared is absent): a
+/// manifest picks the files and their up axes, a tiny model trains on them, and the held-out
+/// file of the test manifest is evaluated.
+#[test]
+fn real_cups_and_mugs_train_a_model_from_a_manifest() {
+    let root = Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/real-meshes"
+    ));
+    if !root.join("Cup/D00174.obj").exists() {
+        eprintln!(
+            "skipped: {} is absent (the shared data is not part of a clone)",
+            root.display()
+        );
+        return;
+    }
+    let dir = scratch("real-own");
+    let train = dir.join("train.csv");
+    std::fs::write(
+        &train,
+        "file,class,up\nCup/D00174.obj,mug,x\nMug/m508.obj,pot,y\nMug/D00684.obj,mug,y\nCup/m500.obj,mug,-z\n",
+    )
+    .unwrap();
+    let model = dir.join("cups.smm");
+    let out = shapemend(&[
+        "train",
+        "--class",
+        "mug",
+        "--meshes",
+        s(root),
+        "--manifest",
+        s(&train),
+        "--fractures-per-mesh",
+        "2",
+        "--preset",
+        "tiny",
+        "--samples",
+        "4000",
+        "--epochs",
+        "2",
+        "--points-per-shape",
+        "256",
+        "--validation-shapes",
+        "0",
+        "--out",
+        s(&model),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // The `pot` line is another class; Cup/m500 is inside out and still counts.
+    assert!(stderr.contains("3 read, 0 skipped"), "{stderr}");
+    assert!(stderr.contains("training on 6 shapes"), "{stderr}");
+    let test = dir.join("test.csv");
+    std::fs::write(&test, "file,class,up\nMug/m504.obj,mug,y\n").unwrap();
+    shapemend(&[
+        "eval",
+        "--manifest",
+        s(&test),
+        "--mesh-root",
+        s(root),
+        "--classes",
+        "mug",
+        "--datasets",
+        "1",
+        "--model",
+        s(&model),
+        "--iterations",
+        "5",
+        "--ttt-iterations",
+        "2",
+        "--resolution",
+        "33",
+        "--out",
+        s(&dir.join("eval")),
+    ]);
+    let table = std::fs::read_to_string(dir.join("eval/eval.md")).unwrap();
+    assert!(table.contains("1 mesh objects (Mug/m504.obj)"), "{table}");
+    std::fs::remove_dir_all(&dir).ok();
+}
