@@ -10,10 +10,12 @@
  * runs; a cancelled job is then run again to completion (it must stay usable). Options, meshes and
  * jobs are freed in varying orders, and the model is reloaded (and the old handle freed while
  * jobs still use it) every K jobs (default 100). Every status is checked against the contract of
- * docs/C_API.md. At the end it prints the job, cancel and status counts and the peak RSS after
- * job 50 and after the last job; it fails if any status was unexpected or if the peak grew by
- * more than F (default 0.05).
+ * docs/C_API.md. Workers pause at a barrier every 50 jobs, where the RSS between jobs is measured
+ * (after malloc_trim); it fails if any status was unexpected, or if both the peak RSS and that
+ * RSS between jobs after the last job exceed their values after job 50 by more than F (default
+ * 0.05): a leak raises both, while either alone moves with which jobs happened to overlap.
  */
+#define _GNU_SOURCE
 #include <math.h>
 #include <pthread.h>
 #include <stdatomic.h>
@@ -25,6 +27,10 @@
 #include <unistd.h>
 
 #include "shapemend.h"
+
+#ifdef __GLIBC__
+#include <malloc.h>
+#endif
 
 #define MAX_WORKERS 64
 
@@ -47,8 +53,14 @@ static size_t occ_count;
 
 static atomic_int next_job, finished_jobs, reloads;
 static atomic_int cancelled_by_callback, cancelled_by_thread, cancel_missed, reruns;
-static atomic_int extracts_ok, extracts_empty, runs_empty, unexpected;
-static atomic_long peak_rss_at_50 = -1;
+static atomic_int extracts_ok, extracts_empty, runs_empty, unexpected, late_cancels;
+static long peak_rss_at_50 = -1, rss_at_50 = -1, rss_at_end = -1;
+
+/* Jobs per round: every worker waits at a barrier after each round, so the RSS measured there
+ * (after handing freed memory back with malloc_trim) is what the library still holds between
+ * jobs, free of the peaks of whichever jobs happened to overlap. */
+#define ROUND 50
+static pthread_barrier_t round_barrier;
 
 /* One slot per worker: the canceller thread cancels the slot's job while it runs. */
 static struct slot {
@@ -66,16 +78,20 @@ static uint64_t next_random(uint64_t *state) {
     return z ^ (z >> 31);
 }
 
-static long peak_rss_kib(void) {
+/* A field of /proc/self/status in KiB ("VmHWM:" the peak RSS, "VmRSS:" the current), or -1. */
+static long status_kib(const char *field) {
     FILE *f = fopen("/proc/self/status", "r");
     if (!f) return -1;
     char line[256];
     long kib = -1;
+    size_t n = strlen(field);
     while (fgets(line, sizeof line, f))
-        if (strncmp(line, "VmHWM:", 6) == 0) kib = strtol(line + 6, NULL, 10);
+        if (strncmp(line, field, n) == 0) kib = strtol(line + n, NULL, 10);
     fclose(f);
     return kib;
 }
+
+static long peak_rss_kib(void) { return status_kib("VmHWM:"); }
 
 /* Records a status outside `allowed` (a bit per status code) with the call that gave it. */
 static int expect(shapemend_status got, unsigned allowed, const char *what, int job) {
@@ -210,6 +226,16 @@ static void run_job(int job, struct slot *slot) {
     shapemend_mesh *parts[3] = {NULL, NULL, NULL};
     for (uint32_t part = 0; part < 3; part++) {
         status = shapemend_job_extract_mesh(handle, part, NULL, NULL, &parts[part]);
+        if (status == SHAPEMEND_CANCELLED && cancel_kind == 2) {
+            /* The canceller's cancel landed after the run had returned: the flag is sticky until
+             * the next run (C_API.md §6), which completes. */
+            atomic_fetch_add(&late_cancels, 1);
+            if (expect(shapemend_job_run(handle, NULL, NULL),
+                       BIT(SHAPEMEND_OK) | BIT(SHAPEMEND_ERR_EMPTY_RESULT), "run after a late cancel",
+                       job))
+                continue;
+            status = shapemend_job_extract_mesh(handle, part, NULL, NULL, &parts[part]);
+        }
         if (expect(status, BIT(SHAPEMEND_OK) | BIT(SHAPEMEND_ERR_EMPTY_RESULT), "extract", job))
             continue;
         if (status == SHAPEMEND_OK) {
@@ -237,14 +263,40 @@ done:
     if (!free_options_early) shapemend_options_free(options);
 }
 
+/* RSS between rounds, with free memory handed back first. */
+static long quiescent_rss_kib(void) {
+#ifdef __GLIBC__
+    malloc_trim(0);
+#endif
+    return status_kib("VmRSS:");
+}
+
 static void *worker(void *arg) {
     struct slot *slot = arg;
-    for (;;) {
-        int job = atomic_fetch_add(&next_job, 1);
-        if (job >= cfg.jobs) break;
-        run_job(job, slot);
-        if (cfg.reload_every > 0 && job % cfg.reload_every == cfg.reload_every - 1) reload_model(job);
-        if (atomic_fetch_add(&finished_jobs, 1) + 1 == 50) atomic_store(&peak_rss_at_50, peak_rss_kib());
+    for (int round = 0; round * ROUND < cfg.jobs; round++) {
+        int end = (round + 1) * ROUND < cfg.jobs ? (round + 1) * ROUND : cfg.jobs;
+        for (;;) {
+            int job = atomic_fetch_add(&next_job, 1);
+            if (job >= end) break;
+            run_job(job, slot);
+            if (cfg.reload_every > 0 && job % cfg.reload_every == cfg.reload_every - 1)
+                reload_model(job);
+            atomic_fetch_add(&finished_jobs, 1);
+        }
+        if (pthread_barrier_wait(&round_barrier) == PTHREAD_BARRIER_SERIAL_THREAD) {
+            long rss = quiescent_rss_kib();
+            if (round == 0) {
+                rss_at_50 = rss;
+                peak_rss_at_50 = peak_rss_kib();
+            }
+            rss_at_end = rss;
+            atomic_store(&next_job, end);
+            if (end % 100 == 0 || end == cfg.jobs)
+                printf("soak: %d jobs done, RSS between jobs %ld KiB, peak %ld KiB\n", end, rss,
+                       peak_rss_kib());
+            fflush(stdout);
+        }
+        pthread_barrier_wait(&round_barrier);
     }
     atomic_fetch_add(&workers_done, 1);
     return NULL;
@@ -345,13 +397,13 @@ int main(int argc, char **argv) {
     clock_gettime(CLOCK_MONOTONIC, &start);
     pthread_t threads[MAX_WORKERS], cancel_thread;
     for (int w = 0; w < cfg.workers; w++) pthread_mutex_init(&slots[w].lock, NULL);
+    pthread_barrier_init(&round_barrier, NULL, (unsigned)cfg.workers);
     pthread_create(&cancel_thread, NULL, canceller, NULL);
     for (int w = 0; w < cfg.workers; w++) pthread_create(&threads[w], NULL, worker, &slots[w]);
     for (int w = 0; w < cfg.workers; w++) pthread_join(threads[w], NULL);
     pthread_join(cancel_thread, NULL);
     clock_gettime(CLOCK_MONOTONIC, &end);
-    long rss_end = peak_rss_kib();
-    long rss_50 = atomic_load(&peak_rss_at_50);
+    long peak_end = peak_rss_kib();
     shapemend_model_free(model);
 
     double seconds = (double)(end.tv_sec - start.tv_sec) + (end.tv_nsec - start.tv_nsec) * 1e-9;
@@ -359,19 +411,23 @@ int main(int argc, char **argv) {
     printf("soak: %d jobs on %d workers in %.1f s, %d model reloads\n", cfg.jobs, cfg.workers,
            seconds, atomic_load(&reloads));
     printf("soak: cancelled %d (%d by callback, %d from the canceller thread; %d cancels came "
-           "after the job ended), all %d re-run to the end\n",
+           "after the run ended, %d of them sticky until a new run), all %d re-run to the end\n",
            cancelled, atomic_load(&cancelled_by_callback), atomic_load(&cancelled_by_thread),
-           atomic_load(&cancel_missed), atomic_load(&reruns));
+           atomic_load(&cancel_missed), atomic_load(&late_cancels), atomic_load(&reruns));
     printf("soak: %d parts extracted, %d empty; %d runs empty; %d unexpected statuses\n",
            atomic_load(&extracts_ok), atomic_load(&extracts_empty), atomic_load(&runs_empty),
            atomic_load(&unexpected));
     int failed = atomic_load(&unexpected) > 0 || atomic_load(&reruns) != cancelled;
-    if (rss_50 > 0 && rss_end > 0) {
-        double growth = (double)rss_end / (double)rss_50 - 1.0;
-        printf("soak: peak RSS %ld KiB after job 50, %ld KiB after the last (%+.1f %%)\n", rss_50,
-               rss_end, 100.0 * growth);
-        if (cfg.jobs > 50 && growth > cfg.max_growth) {
-            printf("soak: peak RSS grew by more than %.1f %%\n", 100.0 * cfg.max_growth);
+    if (rss_at_50 > 0 && rss_at_end > 0) {
+        double growth = (double)rss_at_end / (double)rss_at_50 - 1.0;
+        double peak_growth = (double)peak_end / (double)peak_rss_at_50 - 1.0;
+        printf("soak: peak RSS %ld KiB after job %d, %ld KiB after the last (%+.1f %%); RSS between "
+               "jobs %ld KiB after job %d, %ld KiB after the last (%+.1f %%)\n",
+               peak_rss_at_50, ROUND, peak_end, 100.0 * peak_growth, rss_at_50, ROUND, rss_at_end,
+               100.0 * growth);
+        /* A leak raises both; either alone moves with which jobs happened to overlap. */
+        if (cfg.jobs > ROUND && peak_growth > cfg.max_growth && growth > cfg.max_growth) {
+            printf("soak: the RSS grew by more than %.1f %%\n", 100.0 * cfg.max_growth);
             failed = 1;
         }
     }

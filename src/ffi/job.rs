@@ -24,7 +24,8 @@ use super::model::shapemend_model;
 use super::options::shapemend_options;
 use super::progress::{HostCallback, run_on_pool, shapemend_progress_fn};
 use super::status::{
-    FfiError, SHAPEMEND_ERR_BAD_STATE, SHAPEMEND_ERR_OUT_OF_MEMORY, shapemend_status,
+    FfiError, SHAPEMEND_ERR_BAD_STATE, SHAPEMEND_ERR_INTERNAL, SHAPEMEND_ERR_OUT_OF_MEMORY,
+    shapemend_status,
 };
 
 /// Part to extract: the predicted complete object.
@@ -61,9 +62,28 @@ pub struct shapemend_timings {
 #[allow(non_camel_case_types)]
 pub struct shapemend_job {
     cancel: Arc<AtomicBool>,
-    pool: ThreadPool,
+    /// The job's workers; `None` only while the job is being dropped.
+    pool: Option<ThreadPool>,
+    /// The workers' threads, joined when the job is freed: rayon does not wait for a dropped
+    /// pool's threads, and a host that frees its jobs and unloads the library must not have
+    /// them running (or holding their thread-local buffers) afterwards.
+    workers: Arc<Mutex<Vec<std::thread::JoinHandle<()>>>>,
     /// Shares ownership of the model's networks, so freeing the model first is safe.
     engine: Mutex<RestoreJob<'static>>,
+}
+
+impl Drop for shapemend_job {
+    fn drop(&mut self) {
+        // Dropping the pool tells its threads to finish; then wait for them.
+        drop(self.pool.take());
+        let workers = match self.workers.lock() {
+            Ok(mut workers) => std::mem::take(&mut *workers),
+            Err(poisoned) => std::mem::take(&mut *poisoned.into_inner()),
+        };
+        for worker in workers {
+            let _ = worker.join();
+        }
+    }
 }
 
 impl shapemend_job {
@@ -73,9 +93,23 @@ impl shapemend_job {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
             n => n,
         };
+        let workers: Arc<Mutex<Vec<std::thread::JoinHandle<()>>>> = Arc::default();
+        let spawned = Arc::clone(&workers);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
-            .thread_name(|i| format!("shapemend-{i}"))
+            .spawn_handler(move |thread| {
+                let mut builder =
+                    std::thread::Builder::new().name(format!("shapemend-{}", thread.index()));
+                if let Some(size) = thread.stack_size() {
+                    builder = builder.stack_size(size);
+                }
+                let handle = builder.spawn(|| thread.run())?;
+                match spawned.lock() {
+                    Ok(mut handles) => handles.push(handle),
+                    Err(poisoned) => poisoned.into_inner().push(handle),
+                }
+                Ok(())
+            })
             .build()
             .map_err(|e| {
                 FfiError::new(
@@ -93,7 +127,8 @@ impl shapemend_job {
         );
         Ok(Self {
             cancel: engine.cancel_flag(),
-            pool,
+            pool: Some(pool),
+            workers,
             engine: Mutex::new(engine),
         })
     }
@@ -121,8 +156,11 @@ impl shapemend_job {
             }
         };
         let engine: &mut RestoreJob<'static> = &mut engine;
-        run_on_pool(&self.pool, host, move |progress| work(engine, progress))
-            .map_err(FfiError::from)
+        let pool = self
+            .pool
+            .as_ref()
+            .ok_or_else(|| FfiError::new(SHAPEMEND_ERR_INTERNAL, "the job's workers are gone"))?;
+        run_on_pool(pool, host, move |progress| work(engine, progress)).map_err(FfiError::from)
     }
 }
 
