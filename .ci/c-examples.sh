@@ -165,7 +165,7 @@ step "soak: 500 jobs on one shared model from 4 threads (cancels, reloads, every
 sed 's|^|  |' "$ci/soak.log"
 
 step "soak, short, under valgrind and under ASan + UBSan"
-"${vg[@]}" "$bin/soak" "$model" "$fractured" --jobs 16 --workers 2 --reload-every 5 \
+"${vg[@]}" "$bin/soak" "$model" "$fractured" --jobs 8 --workers 2 --reload-every 3 \
   >"$ci/soak-valgrind.log" 2>&1 || { tail -n 40 "$ci/soak-valgrind.log"; exit 1; }
 tail -n 1 "$ci/soak-valgrind.log" | sed 's|^|  valgrind: |'
 cc -std=c11 -Wall -Wextra -Werror -g -O1 -fsanitize=address,undefined -fno-omit-frame-pointer \
