@@ -1,4 +1,19 @@
-/* shapemend: restore broken 3D objects. C API, ABI version 0.1. */
+/* shapemend: restore broken 3D objects. C API; the ABI version is SHAPEMEND_ABI_VERSION below.
+ *
+ * Rules for every function (docs/C_API.md has the full contract):
+ * - Status: SHAPEMEND_OK (0) is success for every function that returns a status. On failure
+ *   shapemend_last_error_message gives the calling thread's message, and no output is written.
+ * - NULL: a NULL pointer argument is SHAPEMEND_ERR_NULL_ARGUMENT; the _free functions and
+ *   shapemend_job_cancel accept NULL and do nothing.
+ * - Ownership: every handle a call creates (_new, _load, _from_*, extract) is the caller's and is
+ *   freed once with its _free; borrowed data (vertices, indices, class name) lives until its
+ *   handle is freed; inputs are copied, so the caller may free them after the call.
+ * - Threads: a model may be shared by any threads and jobs; every other handle is used by one
+ *   thread at a time, except shapemend_job_cancel (any thread, any time). Progress callbacks run
+ *   on the calling thread; non-zero cancels.
+ * - Pointers are valid for what the call reads or writes: live handles of this library, NUL-
+ *   terminated UTF-8 paths, arrays of the stated lengths.
+ */
 
 #ifndef SHAPEMEND_H
 #define SHAPEMEND_H
@@ -313,243 +328,144 @@ extern "C" {
 #endif // __cplusplus
 
 /*
- Copies the calling thread's last error message into `buf` (NUL-terminated, truncated to
- `cap`) and returns its full length without the NUL; 0 when there is none. `buf` may be NULL
- (or `cap` 0) to ask for the length only.
-
- # Safety
- `buf` is NULL or valid for `cap` bytes of writes.
+ Copies the calling thread's last error message into `buf` (truncated to `cap`, NUL-
+ terminated) and returns its full length without the NUL, 0 if none; NULL `buf` or `cap` 0:
+ length only.
  */
 size_t shapemend_last_error_message(char *buf, size_t cap);
 
 /*
- Creates a job that restores with `model`. `options` may be NULL for the defaults; the job
- keeps a copy, so the options may be changed or freed afterwards. The job holds a reference
- on the model's networks: freeing the model first is allowed.
-
- # Safety
- `model` is NULL or a live model; `options` is NULL or a live options handle; `out` is NULL
- or writable.
+ Creates a job that restores with `model` and a copy of `options` (NULL: the defaults); it
+ shares the model's networks, so the model may be freed first.
  */
 shapemend_status shapemend_job_new(const struct shapemend_model *model, const struct shapemend_options *options, struct shapemend_job **out);
 
 /*
- Sets the fractured part as a closed mesh in the caller's frame (copied, then sampled with
- `SHAPEMEND_OPT_SAMPLE_COUNT` points). Drops any earlier fit: the job is back to "has input".
- An empty, flat or open-and-inside-out mesh is `SHAPEMEND_ERR_INVALID_ARGUMENT`.
-
- # Safety
- `job` is NULL or a live job; `fractured` is NULL or a live mesh.
+ Sets the fractured part as a closed mesh in the caller's frame (sampled with
+ `SHAPEMEND_OPT_SAMPLE_COUNT` points); drops any earlier fit. Empty, flat or inside-out
+ without inside: `SHAPEMEND_ERR_INVALID_ARGUMENT`.
  */
 shapemend_status shapemend_job_set_fractured_mesh(struct shapemend_job *job, const struct shapemend_mesh *fractured);
 
 /*
- Sets the fractured part as occupancy samples in the caller's frame: `point_count` points
- (`xyz`, 3 floats each, tightly packed) with `occupancy` in [0, 1] (inside where > 0.5).
- Points inside and outside are both needed. NaN or infinite values, occupancy outside
- [0, 1], a zero count, or all points on one side are `SHAPEMEND_ERR_INVALID_ARGUMENT`.
- Drops any earlier fit.
-
- # Safety
- `job` is NULL or a live job; `xyz` is NULL or holds `3 * point_count` floats; `occupancy`
- is NULL or holds `point_count` floats.
+ Sets the fractured part as `point_count` occupancy samples (`xyz` packed, `occupancy` in
+ [0, 1], inside where > 0.5; both sides needed) in the caller's frame; drops any earlier fit.
  */
 shapemend_status shapemend_job_set_fractured_occupancy(struct shapemend_job *job, const float *xyz, const float *occupancy, size_t point_count);
 
 /*
- Fits the latent codes to the input (clearing a sticky cancel first). Reports every step of
- `SHAPEMEND_STAGE_INFER` to `cb` (may be NULL) on the calling thread. Without input it is
- `SHAPEMEND_ERR_BAD_STATE`; cancelled, it is `SHAPEMEND_CANCELLED` and the job is back to
- "has input", ready to run again.
-
- # Safety
- `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`.
+ Fits the latent codes to the input (stage INFER), clearing a sticky cancel first.
+ Cancelled: `SHAPEMEND_CANCELLED`, the job back to "has input".
  */
 shapemend_status shapemend_job_infer(struct shapemend_job *job, shapemend_progress_fn cb, void *userdata);
 
 /*
- Test-time trains a private copy of the networks (`SHAPEMEND_STAGE_TTT` reports). Needs
- infer (else `SHAPEMEND_ERR_BAD_STATE`); returns `SHAPEMEND_OK` at once with
- `SHAPEMEND_OPT_TTT_ITERATIONS` 0. On failure the fitted codes stay usable.
-
- # Safety
- `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`.
+ Test-time trains a private copy of the networks (stage TTT); needs infer. With
+ `SHAPEMEND_OPT_TTT_ITERATIONS` 0 it returns at once; on failure the fit stays usable.
  */
 shapemend_status shapemend_job_ttt(struct shapemend_job *job, shapemend_progress_fn cb, void *userdata);
 
 /*
  `shapemend_job_infer`, then `shapemend_job_ttt`, with one callback for both stages.
-
- # Safety
- `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`.
  */
 shapemend_status shapemend_job_run(struct shapemend_job *job, shapemend_progress_fn cb, void *userdata);
 
 /*
- Cancels the running (or next) stage of `job` from any thread: it stops after its current
- step and returns `SHAPEMEND_CANCELLED`. Sticky: ttt and extract refuse to start until the
- next infer or run. NULL is a no-op.
-
- # Safety
- `job` is NULL or a live job (it may be in a call on another thread).
+ Cancels the running (or next) stage from any thread, after its current step. Sticky: ttt
+ and extract refuse to start until the next infer or run.
  */
 void shapemend_job_cancel(struct shapemend_job *job);
 
 /*
- Extracts `part` (`SHAPEMEND_PART_*`) as a closed mesh in the caller's frame, from the
- test-time trained networks when that ran (`SHAPEMEND_STAGE_EXTRACT` reports). Needs infer
- (else `SHAPEMEND_ERR_BAD_STATE`); no surface is `SHAPEMEND_ERR_EMPTY_RESULT`. The
- restoration is joined to a mesh input (`SHAPEMEND_OPT_JOIN_FRACTURE`), keeps its largest
- piece (`SHAPEMEND_OPT_KEEP_ALL_PIECES`) and is offset by `SHAPEMEND_OPT_CLEARANCE`. `*out`
- is a new mesh the host frees with `shapemend_mesh_free`.
-
- # Safety
- `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`; `out` is
- NULL or writable.
+ Meshes `part` (`SHAPEMEND_PART_*`, stage EXTRACT) in the caller's frame into a new `*out`;
+ needs infer. The restoration is joined to a mesh input, one piece, offset by the clearance.
  */
 shapemend_status shapemend_job_extract_mesh(struct shapemend_job *job, uint32_t part, shapemend_progress_fn cb, void *userdata, struct shapemend_mesh **out);
 
 /*
- The time each stage took in its latest call (extension of C_API.md).
-
- # Safety
- `job` is NULL or a live job; `out` is NULL or writable.
+ The seconds each stage took in its latest call (extension of docs/C_API.md).
  */
 shapemend_status shapemend_job_timings(const struct shapemend_job *job, struct shapemend_timings *out);
 
 /*
- Frees a job; NULL is a no-op. Its worker threads stop once their current work is done.
-
- # Safety
- `job` is NULL or a job from this library not yet freed, with no call in flight.
+ Frees a job and waits for its worker threads to stop; no call on it may be in flight.
  */
 void shapemend_job_free(struct shapemend_job *job);
 
 /*
- Copies a host mesh given as arrays. `stride_bytes` is the distance between vertices (0 =
- tightly packed, 12); `index_count` must be a non-zero multiple of 3. Coordinates must be
- finite and indices in range.
-
- # Safety
- `xyz` holds `vertex_count` vertices at `stride_bytes` apart (each 3 floats); `indices` holds
- `index_count` values; `out` is writable.
+ Copies a host mesh: `vertex_count` vertices of 3 floats `stride_bytes` apart (0: packed)
+ and `index_count` indices, a non-zero multiple of 3, each below `vertex_count`.
  */
 shapemend_status shapemend_mesh_from_arrays(const float *xyz, size_t vertex_count, size_t stride_bytes, const uint32_t *indices, size_t index_count, struct shapemend_mesh **out);
 
 /*
- Reads a mesh file (STL, OBJ, PLY, OFF or 3MF, by extension).
-
- # Safety
- `path` is a NUL-terminated string; `out` is writable.
+ Reads a mesh file: STL, OBJ, PLY, OFF or 3MF, chosen by the extension.
  */
 shapemend_status shapemend_mesh_load(const char *path, struct shapemend_mesh **out);
 
 /*
- Borrows the vertex coordinates (`3 * vertex_count` floats), valid until the mesh is freed.
-
- # Safety
- `m` is NULL or a live mesh; `xyz` and `vertex_count` are writable.
+ Borrows the `3 * vertex_count` vertex coordinates, valid until the mesh is freed.
  */
 shapemend_status shapemend_mesh_vertices(const struct shapemend_mesh *m, const float **xyz, size_t *vertex_count);
 
 /*
- Borrows the triangle indices (`index_count` values, a multiple of 3), valid until the mesh is
- freed.
-
- # Safety
- `m` is NULL or a live mesh; `indices` and `index_count` are writable.
+ Borrows the `index_count` triangle indices (a multiple of 3), valid until the mesh is freed.
  */
 shapemend_status shapemend_mesh_indices(const struct shapemend_mesh *m, const uint32_t **indices, size_t *index_count);
 
 /*
- Writes the mesh to `path` in `format` (`SHAPEMEND_FORMAT_*`; AUTO = by extension).
-
- # Safety
- `m` is NULL or a live mesh; `path` is a NUL-terminated string.
+ Writes the mesh to `path` in `format` (`SHAPEMEND_FORMAT_*`; AUTO: by the extension).
  */
 shapemend_status shapemend_mesh_save(const struct shapemend_mesh *m, const char *path, uint32_t format);
 
 /*
- Frees a mesh; NULL is a no-op.
-
- # Safety
- `m` is NULL or a mesh from this library not yet freed.
+ Frees a mesh.
  */
 void shapemend_mesh_free(struct shapemend_mesh *m);
 
 /*
- Loads a model file (`.smm`). A missing or unreadable file is `SHAPEMEND_ERR_IO`, a truncated
- or corrupt one `SHAPEMEND_ERR_FORMAT`, one of another format version or architecture
- `SHAPEMEND_ERR_MODEL_INCOMPATIBLE`.
-
- # Safety
- `path` is NULL or a NUL-terminated string; `out` is NULL or writable.
+ Loads a model file (`.smm`): missing or unreadable is `SHAPEMEND_ERR_IO`, corrupt
+ `SHAPEMEND_ERR_FORMAT`, another format version or architecture `..._MODEL_INCOMPATIBLE`.
  */
 shapemend_status shapemend_model_load(const char *path, struct shapemend_model **out);
 
 /*
- Loads a model from the `len` bytes of a model file in memory (copied; the host may free them
- after the call). Errors as `shapemend_model_load`, without I/O.
-
- # Safety
- `data` is NULL or points to `len` readable bytes; `out` is NULL or writable.
+ Loads a model from the `len` bytes of a model file in memory (copied during the call);
+ errors as `shapemend_model_load`, without I/O.
  */
 shapemend_status shapemend_model_load_from_memory(const uint8_t *data, size_t len, struct shapemend_model **out);
 
 /*
- The object class the model was trained on, e.g. "mug": borrowed, NUL-terminated, valid
- until the model is freed. NULL if `m` is NULL.
-
- # Safety
- `m` is NULL or a live model.
+ The class the model was trained on, e.g. "mug" (borrowed until the model is freed); NULL
+ for a NULL model.
  */
 const char *shapemend_model_class_name(const struct shapemend_model *m);
 
 /*
- Frees a model; NULL is a no-op. Jobs made from it stay usable until they are freed.
-
- # Safety
- `m` is NULL or a model from this library not yet freed, and no other thread uses the handle
- during or after the call.
+ Frees a model handle; jobs made from it stay usable.
  */
 void shapemend_model_free(struct shapemend_model *m);
 
 /*
- Creates an options handle holding the defaults: the interactive CPU settings of
- `RestoreOptions::default()` (150 fit iterations and 60 test-time training steps of 4096 points,
- a 129³ grid, 100 000 samples, +Y up, all cores). The reference's counts (1600 / 3000, 257³) are
- set key by key.
-
- # Safety
- `out` is NULL or writable.
+ Creates options holding the defaults: the interactive CPU settings (docs/C_API.md §5).
  */
 shapemend_status shapemend_options_new(struct shapemend_options **out);
 
 /*
- Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `SHAPEMEND_OPT_TTT_EARLY_STOP`). A float
- key, an unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT` and leaves
- the options unchanged.
-
- # Safety
- `o` is NULL or a live options handle not used by another thread during the call.
+ Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `_TTT_EARLY_STOP`); a float key, an
+ unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT`, nothing changed.
  */
 shapemend_status shapemend_options_set_int(struct shapemend_options *o, uint32_t key, int64_t value);
 
 /*
- Sets a float option (`SHAPEMEND_OPT_TTT_ALPHA` .. `SHAPEMEND_OPT_TTT_LEARNING_RATE`). An
- integer key, an unknown key, NaN, an infinity or a value out of range is
- `SHAPEMEND_ERR_INVALID_ARGUMENT` and leaves the options unchanged.
-
- # Safety
- `o` is NULL or a live options handle not used by another thread during the call.
+ Sets a float option (`SHAPEMEND_OPT_TTT_ALPHA` .. `_TTT_LEARNING_RATE`); an integer or
+ unknown key, NaN, ±∞ or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT`, nothing
+ changed.
  */
 shapemend_status shapemend_options_set_float(struct shapemend_options *o, uint32_t key, double value);
 
 /*
- Frees an options handle; NULL is a no-op. Jobs made from it keep their own copy.
-
- # Safety
- `o` is NULL or an options handle from this library not yet freed.
+ Frees an options handle; jobs made from it keep their own copy.
  */
 void shapemend_options_free(struct shapemend_options *o);
 

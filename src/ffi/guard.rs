@@ -90,12 +90,9 @@ pub(crate) unsafe fn c_path<'a>(ptr: *const c_char, name: &str) -> Result<&'a st
         .map_err(|_| FfiError::invalid(format!("{name} is not valid UTF-8")))
 }
 
-/// Copies the calling thread's last error message into `buf` (NUL-terminated, truncated to
-/// `cap`) and returns its full length without the NUL; 0 when there is none. `buf` may be NULL
-/// (or `cap` 0) to ask for the length only.
-///
-/// # Safety
-/// `buf` is NULL or valid for `cap` bytes of writes.
+/// Copies the calling thread's last error message into `buf` (truncated to `cap`, NUL-
+/// terminated) and returns its full length without the NUL, 0 if none; NULL `buf` or `cap` 0:
+/// length only.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_last_error_message(buf: *mut c_char, cap: usize) -> usize {
     catch_unwind(AssertUnwindSafe(|| {

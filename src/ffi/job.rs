@@ -206,13 +206,8 @@ unsafe fn run_stage(
     })
 }
 
-/// Creates a job that restores with `model`. `options` may be NULL for the defaults; the job
-/// keeps a copy, so the options may be changed or freed afterwards. The job holds a reference
-/// on the model's networks: freeing the model first is allowed.
-///
-/// # Safety
-/// `model` is NULL or a live model; `options` is NULL or a live options handle; `out` is NULL
-/// or writable.
+/// Creates a job that restores with `model` and a copy of `options` (NULL: the defaults); it
+/// shares the model's networks, so the model may be freed first.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_job_new(
     model: *const shapemend_model,
@@ -235,12 +230,9 @@ pub unsafe extern "C" fn shapemend_job_new(
     })
 }
 
-/// Sets the fractured part as a closed mesh in the caller's frame (copied, then sampled with
-/// `SHAPEMEND_OPT_SAMPLE_COUNT` points). Drops any earlier fit: the job is back to "has input".
-/// An empty, flat or open-and-inside-out mesh is `SHAPEMEND_ERR_INVALID_ARGUMENT`.
-///
-/// # Safety
-/// `job` is NULL or a live job; `fractured` is NULL or a live mesh.
+/// Sets the fractured part as a closed mesh in the caller's frame (sampled with
+/// `SHAPEMEND_OPT_SAMPLE_COUNT` points); drops any earlier fit. Empty, flat or inside-out
+/// without inside: `SHAPEMEND_ERR_INVALID_ARGUMENT`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_job_set_fractured_mesh(
     job: *mut shapemend_job,
@@ -257,15 +249,8 @@ pub unsafe extern "C" fn shapemend_job_set_fractured_mesh(
     })
 }
 
-/// Sets the fractured part as occupancy samples in the caller's frame: `point_count` points
-/// (`xyz`, 3 floats each, tightly packed) with `occupancy` in [0, 1] (inside where > 0.5).
-/// Points inside and outside are both needed. NaN or infinite values, occupancy outside
-/// [0, 1], a zero count, or all points on one side are `SHAPEMEND_ERR_INVALID_ARGUMENT`.
-/// Drops any earlier fit.
-///
-/// # Safety
-/// `job` is NULL or a live job; `xyz` is NULL or holds `3 * point_count` floats; `occupancy`
-/// is NULL or holds `point_count` floats.
+/// Sets the fractured part as `point_count` occupancy samples (`xyz` packed, `occupancy` in
+/// [0, 1], inside where > 0.5; both sides needed) in the caller's frame; drops any earlier fit.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_job_set_fractured_occupancy(
     job: *mut shapemend_job,
@@ -321,13 +306,8 @@ pub unsafe extern "C" fn shapemend_job_set_fractured_occupancy(
     })
 }
 
-/// Fits the latent codes to the input (clearing a sticky cancel first). Reports every step of
-/// `SHAPEMEND_STAGE_INFER` to `cb` (may be NULL) on the calling thread. Without input it is
-/// `SHAPEMEND_ERR_BAD_STATE`; cancelled, it is `SHAPEMEND_CANCELLED` and the job is back to
-/// "has input", ready to run again.
-///
-/// # Safety
-/// `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`.
+/// Fits the latent codes to the input (stage INFER), clearing a sticky cancel first.
+/// Cancelled: `SHAPEMEND_CANCELLED`, the job back to "has input".
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_job_infer(
     job: *mut shapemend_job,
@@ -338,12 +318,8 @@ pub unsafe extern "C" fn shapemend_job_infer(
     unsafe { run_stage(job, cb, userdata, |engine, progress| engine.infer(progress)) }
 }
 
-/// Test-time trains a private copy of the networks (`SHAPEMEND_STAGE_TTT` reports). Needs
-/// infer (else `SHAPEMEND_ERR_BAD_STATE`); returns `SHAPEMEND_OK` at once with
-/// `SHAPEMEND_OPT_TTT_ITERATIONS` 0. On failure the fitted codes stay usable.
-///
-/// # Safety
-/// `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`.
+/// Test-time trains a private copy of the networks (stage TTT); needs infer. With
+/// `SHAPEMEND_OPT_TTT_ITERATIONS` 0 it returns at once; on failure the fit stays usable.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_job_ttt(
     job: *mut shapemend_job,
@@ -355,9 +331,6 @@ pub unsafe extern "C" fn shapemend_job_ttt(
 }
 
 /// `shapemend_job_infer`, then `shapemend_job_ttt`, with one callback for both stages.
-///
-/// # Safety
-/// `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_job_run(
     job: *mut shapemend_job,
@@ -368,12 +341,8 @@ pub unsafe extern "C" fn shapemend_job_run(
     unsafe { run_stage(job, cb, userdata, |engine, progress| engine.run(progress)) }
 }
 
-/// Cancels the running (or next) stage of `job` from any thread: it stops after its current
-/// step and returns `SHAPEMEND_CANCELLED`. Sticky: ttt and extract refuse to start until the
-/// next infer or run. NULL is a no-op.
-///
-/// # Safety
-/// `job` is NULL or a live job (it may be in a call on another thread).
+/// Cancels the running (or next) stage from any thread, after its current step. Sticky: ttt
+/// and extract refuse to start until the next infer or run.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_job_cancel(job: *mut shapemend_job) {
     guard_void(|| {
@@ -384,16 +353,8 @@ pub unsafe extern "C" fn shapemend_job_cancel(job: *mut shapemend_job) {
     })
 }
 
-/// Extracts `part` (`SHAPEMEND_PART_*`) as a closed mesh in the caller's frame, from the
-/// test-time trained networks when that ran (`SHAPEMEND_STAGE_EXTRACT` reports). Needs infer
-/// (else `SHAPEMEND_ERR_BAD_STATE`); no surface is `SHAPEMEND_ERR_EMPTY_RESULT`. The
-/// restoration is joined to a mesh input (`SHAPEMEND_OPT_JOIN_FRACTURE`), keeps its largest
-/// piece (`SHAPEMEND_OPT_KEEP_ALL_PIECES`) and is offset by `SHAPEMEND_OPT_CLEARANCE`. `*out`
-/// is a new mesh the host frees with `shapemend_mesh_free`.
-///
-/// # Safety
-/// `job` is NULL or a live job; `cb` is NULL or a function that accepts `userdata`; `out` is
-/// NULL or writable.
+/// Meshes `part` (`SHAPEMEND_PART_*`, stage EXTRACT) in the caller's frame into a new `*out`;
+/// needs infer. The restoration is joined to a mesh input, one piece, offset by the clearance.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_job_extract_mesh(
     job: *mut shapemend_job,
@@ -416,10 +377,7 @@ pub unsafe extern "C" fn shapemend_job_extract_mesh(
     })
 }
 
-/// The time each stage took in its latest call (extension of C_API.md).
-///
-/// # Safety
-/// `job` is NULL or a live job; `out` is NULL or writable.
+/// The seconds each stage took in its latest call (extension of docs/C_API.md).
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_job_timings(
     job: *const shapemend_job,
@@ -443,10 +401,7 @@ pub unsafe extern "C" fn shapemend_job_timings(
     })
 }
 
-/// Frees a job; NULL is a no-op. Its worker threads stop once their current work is done.
-///
-/// # Safety
-/// `job` is NULL or a job from this library not yet freed, with no call in flight.
+/// Frees a job and waits for its worker threads to stop; no call on it may be in flight.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_job_free(job: *mut shapemend_job) {
     guard_void(|| {

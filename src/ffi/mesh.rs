@@ -51,13 +51,8 @@ fn format_from_code(code: u32) -> Result<Option<MeshFormat>, FfiError> {
     })
 }
 
-/// Copies a host mesh given as arrays. `stride_bytes` is the distance between vertices (0 =
-/// tightly packed, 12); `index_count` must be a non-zero multiple of 3. Coordinates must be
-/// finite and indices in range.
-///
-/// # Safety
-/// `xyz` holds `vertex_count` vertices at `stride_bytes` apart (each 3 floats); `indices` holds
-/// `index_count` values; `out` is writable.
+/// Copies a host mesh: `vertex_count` vertices of 3 floats `stride_bytes` apart (0: packed)
+/// and `index_count` indices, a non-zero multiple of 3, each below `vertex_count`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_mesh_from_arrays(
     xyz: *const f32,
@@ -121,10 +116,7 @@ pub unsafe extern "C" fn shapemend_mesh_from_arrays(
     })
 }
 
-/// Reads a mesh file (STL, OBJ, PLY, OFF or 3MF, by extension).
-///
-/// # Safety
-/// `path` is a NUL-terminated string; `out` is writable.
+/// Reads a mesh file: STL, OBJ, PLY, OFF or 3MF, chosen by the extension.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_mesh_load(
     path: *const std::ffi::c_char,
@@ -141,10 +133,7 @@ pub unsafe extern "C" fn shapemend_mesh_load(
     })
 }
 
-/// Borrows the vertex coordinates (`3 * vertex_count` floats), valid until the mesh is freed.
-///
-/// # Safety
-/// `m` is NULL or a live mesh; `xyz` and `vertex_count` are writable.
+/// Borrows the `3 * vertex_count` vertex coordinates, valid until the mesh is freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_mesh_vertices(
     m: *const shapemend_mesh,
@@ -165,11 +154,7 @@ pub unsafe extern "C" fn shapemend_mesh_vertices(
     })
 }
 
-/// Borrows the triangle indices (`index_count` values, a multiple of 3), valid until the mesh is
-/// freed.
-///
-/// # Safety
-/// `m` is NULL or a live mesh; `indices` and `index_count` are writable.
+/// Borrows the `index_count` triangle indices (a multiple of 3), valid until the mesh is freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_mesh_indices(
     m: *const shapemend_mesh,
@@ -190,10 +175,7 @@ pub unsafe extern "C" fn shapemend_mesh_indices(
     })
 }
 
-/// Writes the mesh to `path` in `format` (`SHAPEMEND_FORMAT_*`; AUTO = by extension).
-///
-/// # Safety
-/// `m` is NULL or a live mesh; `path` is a NUL-terminated string.
+/// Writes the mesh to `path` in `format` (`SHAPEMEND_FORMAT_*`; AUTO: by the extension).
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_mesh_save(
     m: *const shapemend_mesh,
@@ -211,10 +193,7 @@ pub unsafe extern "C" fn shapemend_mesh_save(
     })
 }
 
-/// Frees a mesh; NULL is a no-op.
-///
-/// # Safety
-/// `m` is NULL or a mesh from this library not yet freed.
+/// Frees a mesh.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_mesh_free(m: *mut shapemend_mesh) {
     guard_void(|| {

@@ -51,12 +51,8 @@ fn too_large(len: u64) -> FfiError {
     )
 }
 
-/// Loads a model file (`.smm`). A missing or unreadable file is `SHAPEMEND_ERR_IO`, a truncated
-/// or corrupt one `SHAPEMEND_ERR_FORMAT`, one of another format version or architecture
-/// `SHAPEMEND_ERR_MODEL_INCOMPATIBLE`.
-///
-/// # Safety
-/// `path` is NULL or a NUL-terminated string; `out` is NULL or writable.
+/// Loads a model file (`.smm`): missing or unreadable is `SHAPEMEND_ERR_IO`, corrupt
+/// `SHAPEMEND_ERR_FORMAT`, another format version or architecture `..._MODEL_INCOMPATIBLE`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_model_load(
     path: *const c_char,
@@ -81,11 +77,8 @@ pub unsafe extern "C" fn shapemend_model_load(
     })
 }
 
-/// Loads a model from the `len` bytes of a model file in memory (copied; the host may free them
-/// after the call). Errors as `shapemend_model_load`, without I/O.
-///
-/// # Safety
-/// `data` is NULL or points to `len` readable bytes; `out` is NULL or writable.
+/// Loads a model from the `len` bytes of a model file in memory (copied during the call);
+/// errors as `shapemend_model_load`, without I/O.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_model_load_from_memory(
     data: *const u8,
@@ -110,11 +103,8 @@ pub unsafe extern "C" fn shapemend_model_load_from_memory(
     })
 }
 
-/// The object class the model was trained on, e.g. "mug": borrowed, NUL-terminated, valid
-/// until the model is freed. NULL if `m` is NULL.
-///
-/// # Safety
-/// `m` is NULL or a live model.
+/// The class the model was trained on, e.g. "mug" (borrowed until the model is freed); NULL
+/// for a NULL model.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_model_class_name(m: *const shapemend_model) -> *const c_char {
     // SAFETY: per the function's contract.
@@ -124,11 +114,7 @@ pub unsafe extern "C" fn shapemend_model_class_name(m: *const shapemend_model) -
     }
 }
 
-/// Frees a model; NULL is a no-op. Jobs made from it stay usable until they are freed.
-///
-/// # Safety
-/// `m` is NULL or a model from this library not yet freed, and no other thread uses the handle
-/// during or after the call.
+/// Frees a model handle; jobs made from it stay usable.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_model_free(m: *mut shapemend_model) {
     guard_void(|| {

@@ -180,13 +180,7 @@ fn float_key(key: u32) -> bool {
     (SHAPEMEND_OPT_TTT_ALPHA..=SHAPEMEND_OPT_TTT_LEARNING_RATE).contains(&key)
 }
 
-/// Creates an options handle holding the defaults: the interactive CPU settings of
-/// `RestoreOptions::default()` (150 fit iterations and 60 test-time training steps of 4096 points,
-/// a 129³ grid, 100 000 samples, +Y up, all cores). The reference's counts (1600 / 3000, 257³) are
-/// set key by key.
-///
-/// # Safety
-/// `out` is NULL or writable.
+/// Creates options holding the defaults: the interactive CPU settings (docs/C_API.md §5).
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_options_new(
     out: *mut *mut shapemend_options,
@@ -200,12 +194,8 @@ pub unsafe extern "C" fn shapemend_options_new(
     })
 }
 
-/// Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `SHAPEMEND_OPT_TTT_EARLY_STOP`). A float
-/// key, an unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT` and leaves
-/// the options unchanged.
-///
-/// # Safety
-/// `o` is NULL or a live options handle not used by another thread during the call.
+/// Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `_TTT_EARLY_STOP`); a float key, an
+/// unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT`, nothing changed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_options_set_int(
     o: *mut shapemend_options,
@@ -219,12 +209,9 @@ pub unsafe extern "C" fn shapemend_options_set_int(
     })
 }
 
-/// Sets a float option (`SHAPEMEND_OPT_TTT_ALPHA` .. `SHAPEMEND_OPT_TTT_LEARNING_RATE`). An
-/// integer key, an unknown key, NaN, an infinity or a value out of range is
-/// `SHAPEMEND_ERR_INVALID_ARGUMENT` and leaves the options unchanged.
-///
-/// # Safety
-/// `o` is NULL or a live options handle not used by another thread during the call.
+/// Sets a float option (`SHAPEMEND_OPT_TTT_ALPHA` .. `_TTT_LEARNING_RATE`); an integer or
+/// unknown key, NaN, ±∞ or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT`, nothing
+/// changed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_options_set_float(
     o: *mut shapemend_options,
@@ -238,10 +225,7 @@ pub unsafe extern "C" fn shapemend_options_set_float(
     })
 }
 
-/// Frees an options handle; NULL is a no-op. Jobs made from it keep their own copy.
-///
-/// # Safety
-/// `o` is NULL or an options handle from this library not yet freed.
+/// Frees an options handle; jobs made from it keep their own copy.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_options_free(o: *mut shapemend_options) {
     guard_void(|| {
