@@ -27,8 +27,8 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::data::fracture::{
-    Fracture, FractureConfig, FractureError, FractureSummary, PartMeshes, fracture_mesh_seeds,
-    fracture_solid, mix_seed,
+    Fracture, FractureConfig, FractureError, FractureOutput, FractureSummary, PartMeshes,
+    fracture_mesh_seeds, fracture_solid, mix_seed,
 };
 use crate::data::samples::{SampleError, SampleSet};
 use crate::data::shapes::{ProceduralShape, ShapeClass};
@@ -297,6 +297,30 @@ pub struct TrainingShape {
 }
 
 impl TrainingShape {
+    /// The shape of one fracture's output, described by its class, seeds and parameters.
+    fn from_output(
+        class: Option<ShapeClass>,
+        shape_seed: u64,
+        fracture_seed: u64,
+        parameters: serde_json::Value,
+        out: FractureOutput,
+    ) -> Self {
+        Self {
+            class,
+            shape_seed,
+            fracture_seed,
+            parameters,
+            samples: out.samples,
+            meshes: PartMeshes {
+                complete: out.complete,
+                fractured: out.fractured,
+                restoration: out.restoration,
+            },
+            fracture: out.fracture,
+            summary: out.summary,
+        }
+    }
+
     /// C, F and R in the model frame (where the samples and the networks live), e.g. as ground
     /// truth for validation Chamfer distances.
     pub fn meshes_in_model_frame(&self) -> PartMeshes {
@@ -328,20 +352,13 @@ pub fn make_training_shape(
             source,
         }
     })?;
-    Ok(TrainingShape {
-        class: Some(class),
-        shape_seed: seed,
+    Ok(TrainingShape::from_output(
+        Some(class),
+        seed,
         fracture_seed,
-        parameters: shape.parameters(),
-        samples: out.samples,
-        meshes: PartMeshes {
-            complete: out.complete,
-            fractured: out.fractured,
-            restoration: out.restoration,
-        },
-        fracture: out.fracture,
-        summary: out.summary,
-    })
+        shape.parameters(),
+        out,
+    ))
 }
 
 /// Training shapes of a mesh file, one per fracture seed: `mesh` (upright, any units; its inside
@@ -365,21 +382,14 @@ pub fn make_mesh_training_shapes(
         .into_iter()
         .zip(fracture_seeds)
         .map(|(output, &fracture_seed)| {
-            let out = output?;
-            Ok(TrainingShape {
-                class: None,
-                shape_seed: 0,
+            let parameters = serde_json::json!({ "file": source });
+            Ok(TrainingShape::from_output(
+                None,
+                0,
                 fracture_seed,
-                parameters: serde_json::json!({ "file": source }),
-                samples: out.samples,
-                meshes: PartMeshes {
-                    complete: out.complete,
-                    fractured: out.fractured,
-                    restoration: out.restoration,
-                },
-                fracture: out.fracture,
-                summary: out.summary,
-            })
+                parameters,
+                output?,
+            ))
         })
         .collect())
 }
