@@ -73,16 +73,20 @@ $(PREFIX)/lib/pkgconfig/shapemend.pc: shapemend.pc.in $(ROOT)/Cargo.toml Makefil
 	mkdir -p $(dir $@)
 	sed -e 's|@PREFIX@|$(PREFIX)|' -e 's|@VERSION@|$(VERSION)|' -e 's|@LIBS_PRIVATE@|$(LIBS_PRIVATE)|' $< > $@
 
-$(addprefix $(BUILD)/,$(C_EXAMPLES)): $(BUILD)/%: %.c $(INSTALLED)
+# A clean clone has no target/examples-c; the examples' folder is made first (order-only).
+$(BUILD):
+	mkdir -p $@
+
+$(addprefix $(BUILD)/,$(C_EXAMPLES)): $(BUILD)/%: %.c $(INSTALLED) | $(BUILD)
 	$(CC) $(CFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_LIBS) -lm -pthread
 
-$(addsuffix _static,$(addprefix $(BUILD)/,$(C_EXAMPLES))): $(BUILD)/%_static: %.c $(INSTALLED)
+$(addsuffix _static,$(addprefix $(BUILD)/,$(C_EXAMPLES))): $(BUILD)/%_static: %.c $(INSTALLED) | $(BUILD)
 	$(CC) $(CFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_STATIC_LIBS) -pthread
 
-$(addprefix $(BUILD)/,$(CXX_EXAMPLES)): $(BUILD)/%: %.cpp $(INSTALLED)
+$(addprefix $(BUILD)/,$(CXX_EXAMPLES)): $(BUILD)/%: %.cpp $(INSTALLED) | $(BUILD)
 	$(CXX) $(CXXFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_LIBS) -pthread
 
-$(addsuffix _static,$(addprefix $(BUILD)/,$(CXX_EXAMPLES))): $(BUILD)/%_static: %.cpp $(INSTALLED)
+$(addsuffix _static,$(addprefix $(BUILD)/,$(CXX_EXAMPLES))): $(BUILD)/%_static: %.cpp $(INSTALLED) | $(BUILD)
 	$(CXX) $(CXXFLAGS) $(SHAPEMEND_CFLAGS) $< -o $@ $(SHAPEMEND_STATIC_LIBS) -pthread
 
 $(CMAKE_DIR)/%.cmake: %.cmake.in $(ROOT)/Cargo.toml Makefile
