@@ -29,6 +29,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::BenchError;
+use super::peak::fma_peak;
 use crate::model::decoder::{
     DecoderConfig, LatentCodes, Latents, ShapeDecoder, ShapeDecoderConfig, SkipStyle,
 };
@@ -242,11 +243,14 @@ pub struct DecoderBenchOptions {
     pub torch: Option<TorchRunner>,
     /// Seed of the weights, points and dropout masks.
     pub seed: u64,
+    /// Measure the machine's FMA peak ([`super::peak`]) on the same threads, for each mode's
+    /// share of it.
+    pub peak: bool,
 }
 
 impl Default for DecoderBenchOptions {
     /// 16384 points (one TTT step of the reference), 5 timed steps after 1 warm-up, 3 rounds, 2
-    /// threads, burn on, torch if one is found.
+    /// threads, burn on, torch if one is found, the FMA peak measured.
     fn default() -> Self {
         Self {
             points: 16_384,
@@ -257,6 +261,7 @@ impl Default for DecoderBenchOptions {
             burn: true,
             torch: TorchRunner::detect(&default_torch_script()),
             seed: 0,
+            peak: true,
         }
     }
 }
@@ -364,6 +369,58 @@ pub struct DecoderBench {
     pub fused_rounds: Vec<ModeFigures>,
     /// Per-round torch figures.
     pub torch_rounds: Vec<ModeFigures>,
+    /// The machine's fp32 FMA peak on the benchmark's threads, GFLOP/s (when measured).
+    pub peak_gflops: Option<f64>,
+    /// The instruction set the peak was measured with (`avx512f`, `avx2+fma`, `portable`).
+    pub peak_isa: Option<String>,
+    /// Fused kernel, training step: GFLOP/s of the dense work ([`FLOPS_PER_MAC`]).
+    pub train_gflops: f64,
+    /// Fused kernel, test-time-training step: GFLOP/s.
+    pub ttt_gflops: f64,
+    /// Fused kernel, latent-fit step: GFLOP/s.
+    pub infer_gflops: f64,
+    /// Fused kernel, forward evaluation: GFLOP/s.
+    pub forward_gflops: f64,
+}
+
+/// Floating-point operations per multiply-add of one forward pass that each mode must do: the
+/// forward pass itself (2: a multiply and an add), the gradients of the activations (2 more: the
+/// latent fit stops there) and the gradients of the weights (2 more: training and test-time
+/// training). Activations, losses and optimiser steps are not counted: the figures are a lower
+/// bound of the work, as the peak is an upper bound of the machine.
+pub const FLOPS_PER_MAC: [(BenchMode, usize); 4] = [
+    (BenchMode::Train, 6),
+    (BenchMode::Ttt, 6),
+    (BenchMode::Infer, 4),
+    (BenchMode::Forward, 2),
+];
+
+/// GFLOP/s of `mode` at `points_per_s` for a network of `macs` multiply-adds per point.
+fn gflops(mode: BenchMode, points_per_s: f64, macs: usize) -> f64 {
+    let per_mac = FLOPS_PER_MAC
+        .iter()
+        .find(|(m, _)| *m == mode)
+        .map_or(0, |(_, f)| *f);
+    points_per_s * (macs * per_mac) as f64 / 1e9
+}
+
+impl DecoderBench {
+    /// The fused kernel's GFLOP/s in `mode`.
+    pub fn mode_gflops(&self, mode: BenchMode) -> f64 {
+        match mode {
+            BenchMode::Train => self.train_gflops,
+            BenchMode::Ttt => self.ttt_gflops,
+            BenchMode::Infer => self.infer_gflops,
+            BenchMode::Forward => self.forward_gflops,
+        }
+    }
+
+    /// The fused kernel's share of the measured peak in `mode` (0.5: half the machine).
+    pub fn share_of_peak(&self, mode: BenchMode) -> Option<f64> {
+        self.peak_gflops
+            .filter(|p| *p > 0.0)
+            .map(|p| self.mode_gflops(mode) / p)
+    }
 }
 
 /// Multiply-adds per point of one forward pass, as the crate computes it and as the reference
@@ -737,6 +794,15 @@ pub fn bench_decoder(
         .num_threads(options.threads)
         .build()
         .map_err(|e| BenchError::ThreadPool(e.to_string()))?;
+    let peak = if options.peak {
+        Some(fma_peak(
+            options.threads,
+            std::time::Duration::from_millis(300),
+            3,
+        )?)
+    } else {
+        None
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
     let device = Device::flex();
     let model = config.init(&device, &mut rng)?;
@@ -875,13 +941,19 @@ pub fn bench_decoder(
         steps: options.steps,
         fused_rounds,
         torch_rounds,
+        peak_gflops: peak.as_ref().map(|p| p.gflops),
+        peak_isa: peak.map(|p| p.isa),
+        train_gflops: gflops(BenchMode::Train, fused.train_points_per_s, macs),
+        ttt_gflops: gflops(BenchMode::Ttt, fused.ttt_points_per_s, macs),
+        infer_gflops: gflops(BenchMode::Infer, fused.infer_points_per_s, macs),
+        forward_gflops: gflops(BenchMode::Forward, fused.forward_points_per_s, macs),
     })
 }
 
 /// Multiply-adds per point of `config` (crate, reference) for the kernel's profiling test.
 /// Header of [`markdown_rows`]'s table.
-pub const MARKDOWN_HEADER: &str = "| preset | mode | fused pts/s | burn pts/s | torch pts/s | fused/burn | fused/torch |\n\
-     |---|---|---:|---:|---:|---:|---:|\n";
+pub const MARKDOWN_HEADER: &str = "| preset | mode | fused pts/s | fused GFLOP/s | share of peak | burn pts/s | torch pts/s | fused/burn | fused/torch |\n\
+     |---|---|---:|---:|---:|---:|---:|---:|---:|\n";
 
 /// One Markdown row per mode of `bench` (measured at preset `preset`), for [`MARKDOWN_HEADER`].
 pub fn markdown_rows(bench: &DecoderBench, preset: &str) -> String {
@@ -898,10 +970,14 @@ pub fn markdown_rows(bench: &DecoderBench, preset: &str) -> String {
     };
     let mut out = String::new();
     for mode in BenchMode::ALL {
+        let share = bench
+            .share_of_peak(mode)
+            .map_or("–".to_string(), |s| format!("{:.0} %", 100.0 * s));
         out.push_str(&format!(
-            "| {preset} | {} | {:.0} | {} | {} | {} | {} |\n",
+            "| {preset} | {} | {:.0} | {:.1} | {share} | {} | {} | {} | {} |\n",
             mode.name(),
             fused.get(mode),
+            bench.mode_gflops(mode),
             cell(bench.burn.as_ref(), mode, 0),
             cell(bench.torch.as_ref(), mode, 0),
             cell(bench.speedup_vs_burn.as_ref(), mode, 2),
@@ -931,6 +1007,7 @@ mod tests {
             burn: true,
             torch: None,
             seed: 1,
+            peak: true,
         };
         let result = bench_decoder(&ShapeDecoderConfig::tiny(), &options).unwrap();
         let json = serde_json::to_value(&result).unwrap();
@@ -946,6 +1023,11 @@ mod tests {
             "infer_points_per_s",
             "backend",
             "threads",
+            "peak_gflops",
+            "train_gflops",
+            "ttt_gflops",
+            "infer_gflops",
+            "forward_gflops",
         ] {
             assert!(json.get(key).is_some(), "{key} missing");
         }
@@ -966,6 +1048,18 @@ mod tests {
         }
         assert!(result.torch.is_none() && result.torch_note.is_some());
         assert_eq!(result.fused_rounds.len(), 2);
+        // The achieved rate is the points' rate times the counted work, and below the peak.
+        let macs = result.macs_per_point as f64;
+        let train = result.train_points_per_s * 6.0 * macs / 1e9;
+        assert!((result.train_gflops - train).abs() <= 1e-9 * train.max(1.0));
+        let forward = result.forward_points_per_s * 2.0 * macs / 1e9;
+        assert!((result.forward_gflops - forward).abs() <= 1e-9 * forward.max(1.0));
+        let peak = result.peak_gflops.unwrap();
+        assert!(peak > 0.0 && result.peak_isa.is_some());
+        for mode in BenchMode::ALL {
+            let share = result.share_of_peak(mode).unwrap();
+            assert!(share > 0.0 && share < 1.5, "{mode:?}: {share}");
+        }
     }
 
     #[test]

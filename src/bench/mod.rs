@@ -1,7 +1,9 @@
-//! Benchmarks: decoder throughput ([`decoder`]: the fused kernel, burn and PyTorch in one run)
+//! Benchmarks: decoder throughput ([`decoder`]: the fused kernel, burn and PyTorch in one run,
+//! against the machine's FMA peak from [`peak`])
 //! and whole restores ([`restore`]: time per stage, Chamfer distance, peak memory).
 
 pub mod decoder;
+pub mod peak;
 pub mod restore;
 
 use thiserror::Error;

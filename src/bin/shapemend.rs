@@ -394,6 +394,10 @@ enum Command {
         /// --join-skin-depth`).
         #[arg(long)]
         join_skin_depth: Option<f32>,
+        /// Also score ours w/o and w/ TTT with the join's skin cut at this depth, on the same
+        /// fits and test-time trained networks (methods "ours …, skin D").
+        #[arg(long)]
+        compare_join_skin_depth: Option<f32>,
         /// Output directory (eval.md, eval.csv, eval-curves.png).
         #[arg(long)]
         out: PathBuf,
@@ -703,6 +707,7 @@ fn run(command: Command) -> CliResult {
             no_join,
             join_margin,
             join_skin_depth,
+            compare_join_skin_depth,
             out,
         } => {
             let meshes = match (manifest, mesh_root) {
@@ -765,6 +770,21 @@ fn run(command: Command) -> CliResult {
                 &options,
             );
             options.validate()?;
+            if let Some(depth) = compare_join_skin_depth {
+                let variant = RestoreOptions {
+                    join: JoinConfig {
+                        skin_depth: Some(depth),
+                        ..options.join
+                    },
+                    ..options.clone()
+                };
+                variant.validate()?;
+                methods.extend(EvalMethod::ours_variant(
+                    &format!("skin {depth}"),
+                    Some(&model),
+                    &variant,
+                ));
+            }
             eval(&config, &mut methods, &out)
         }
         Command::Render {
@@ -869,7 +889,17 @@ fn run(command: Command) -> CliResult {
                     serde_json::json!({"machine": machine, "decoder": decoder, "restore": restores})
                 );
             } else {
-                println!("Machine: {machine}; 2 threads per path.\n");
+                println!("Machine: {machine}; 2 threads per path.");
+                if let Some((_, b)) = decoders.first()
+                    && let (Some(peak), Some(isa)) = (b.peak_gflops, &b.peak_isa)
+                {
+                    println!(
+                        "fp32 FMA peak on those threads: {peak:.1} GFLOP/s ({isa}); the modes \
+                         count 6 (train, ttt), 4 (infer) and 2 (forward) flops per multiply-add \
+                         of the forward pass."
+                    );
+                }
+                println!();
                 print!("{}", bench::decoder::MARKDOWN_HEADER);
                 for (preset, b) in &decoders {
                     print!("{}", bench::decoder::markdown_rows(b, preset));

@@ -14,6 +14,7 @@ use crate::geometry::{Mesh, UpAxis};
 use crate::model::decoder::Part;
 use crate::model::file::ModelFile;
 use crate::restore::job::{JobError, Progress, RestoreJob, RestoreOptions};
+use crate::restore::join::JoinConfig;
 
 /// Replaced by the class name in a model path pattern (`models/{class}.smm`).
 pub const CLASS_PLACEHOLDER: &str = "{class}";
@@ -152,6 +153,20 @@ impl EvalMethod {
         ]
     }
 
+    /// (c) and (d) again under the labels `"<label>, <variant>"`, with `options` that differ
+    /// from theirs only in the join: they share (c) and (d)'s latent fit and test-time training,
+    /// so a join is compared on the very same networks at the cost of its extractions.
+    pub fn ours_variant(variant: &str, model: Option<&str>, options: &RestoreOptions) -> Vec<Self> {
+        let mut methods = vec![
+            Self::ours_without_ttt(model, options),
+            Self::ours_with_ttt(model, options),
+        ];
+        for method in &mut methods {
+            method.label = format!("{}, {variant}", method.label);
+        }
+        methods
+    }
+
     /// A method whose predictions come from `restorer`.
     pub fn custom(label: impl Into<String>, restorer: Box<dyn Restorer>) -> Self {
         Self {
@@ -212,14 +227,17 @@ enum Entry {
 }
 
 /// Methods that run in one restore job: the same model file and options up to the number of
-/// test-time steps, at most one of them with test-time training.
+/// test-time steps and the join (which only the extraction reads); the trained members share
+/// one test-time training, so they ask for the same number of steps.
 struct Group {
     model: usize,
     kind: ModelKind,
-    /// Options of the job; `ttt_iterations` is the trained member's (0 without one).
+    /// Options of the job; `ttt_iterations` is the trained members' (0 without one).
     options: RestoreOptions,
-    without_ttt: Vec<usize>,
-    with_ttt: Option<usize>,
+    /// Untrained members and the join each extracts its restoration with.
+    without_ttt: Vec<(usize, JoinConfig)>,
+    /// Test-time trained members and their joins.
+    with_ttt: Vec<(usize, JoinConfig)>,
     /// The members' labels, for progress reports.
     label: String,
 }
@@ -363,8 +381,10 @@ impl PreparedMethods {
             group.kind == ModelKind::Networks
                 && spec.kind == ModelKind::Networks
                 && group.model == model
-                && without_ttt(&group.options) == without_ttt(&options)
-                && !(trains && group.with_ttt.is_some())
+                && fit_and_training(&group.options) == fit_and_training(&options)
+                && !(trains
+                    && !group.with_ttt.is_empty()
+                    && group.options.ttt_iterations != options.ttt_iterations)
         };
         let found = self.groups.iter().position(shareable);
         let group = match found {
@@ -375,18 +395,19 @@ impl PreparedMethods {
                     kind: spec.kind,
                     options: without_ttt(&options),
                     without_ttt: Vec::new(),
-                    with_ttt: None,
+                    with_ttt: Vec::new(),
                     label: String::new(),
                 });
                 self.groups.len() - 1
             }
         };
         let entry = &mut self.groups[group];
+        let join = options.join;
         if trains {
-            entry.with_ttt = Some(index);
+            entry.with_ttt.push((index, join));
             entry.options = options;
         } else {
-            entry.without_ttt.push(index);
+            entry.without_ttt.push((index, join));
         }
         if !entry.label.is_empty() {
             entry.label.push_str(" + ");
@@ -461,8 +482,17 @@ impl PreparedMethods {
     }
 }
 
+/// The options that decide the latent fit and the test-time training's start: all but the
+/// number of test-time steps and the join.
+fn fit_and_training(options: &RestoreOptions) -> RestoreOptions {
+    RestoreOptions {
+        join: JoinConfig::default(),
+        ..without_ttt(options)
+    }
+}
+
 /// One restore job serving every member of `group`: the latent fit once, the untrained
-/// members' meshes, then test-time training and the trained member's meshes.
+/// members' meshes, then test-time training once and the trained members' meshes.
 fn run_group(
     group: &Group,
     model: &ModelFile,
@@ -472,8 +502,8 @@ fn run_group(
     let members: Vec<usize> = group
         .without_ttt
         .iter()
-        .copied()
-        .chain(group.with_ttt)
+        .chain(&group.with_ttt)
+        .map(|&(member, _)| member)
         .collect();
     let started = Instant::now();
     let mut job = RestoreJob::new(model.decoder(), group.options.clone());
@@ -491,7 +521,6 @@ fn run_group(
             .collect();
     }
     let fit_time = started.elapsed();
-    let mut outcomes = Vec::with_capacity(members.len());
     if group.kind == ModelKind::Baseline {
         let complete = job.extract(Part::Complete, progress);
         let restoration = match &complete {
@@ -519,51 +548,64 @@ fn run_group(
             })
             .collect();
     }
-    if !group.without_ttt.is_empty() {
-        let extracted = Instant::now();
-        let prediction = extract_both(&mut job, progress);
-        let seconds = (fit_time + extracted.elapsed()).as_secs_f64();
-        for &member in &group.without_ttt {
-            let prediction = prediction.clone();
-            outcomes.push((
+    let mut outcomes = extract_members(&mut job, &group.without_ttt, fit_time, progress);
+    if !group.with_ttt.is_empty() {
+        let tuned = Instant::now();
+        match job.ttt(progress) {
+            Ok(()) => {
+                let trained = fit_time + tuned.elapsed();
+                outcomes.extend(extract_members(
+                    &mut job,
+                    &group.with_ttt,
+                    trained,
+                    progress,
+                ));
+            }
+            Err(error) => {
+                let seconds = (fit_time + tuned.elapsed()).as_secs_f64();
+                outcomes.extend(group.with_ttt.iter().map(|&(member, _)| {
+                    let error = error.clone();
+                    (member, Outcome::Failed { error, seconds })
+                }));
+            }
+        }
+    }
+    outcomes
+}
+
+/// C once and R with each member's join from the job's current state; a member's time is
+/// `before` plus its own extractions.
+fn extract_members(
+    job: &mut RestoreJob<'_>,
+    members: &[(usize, JoinConfig)],
+    before: std::time::Duration,
+    progress: &mut dyn FnMut(&Progress) -> bool,
+) -> Vec<(usize, Outcome)> {
+    if members.is_empty() {
+        return Vec::new();
+    }
+    let extracted = Instant::now();
+    let complete = job.extract(Part::Complete, progress);
+    let complete_time = extracted.elapsed();
+    members
+        .iter()
+        .map(|&(member, join)| {
+            let own = Instant::now();
+            let restoration = job
+                .set_join(join)
+                .and_then(|()| job.extract(Part::Restoration, progress));
+            let prediction = Prediction {
+                complete: complete.clone(),
+                restoration,
+            };
+            let seconds = (before + complete_time + own.elapsed()).as_secs_f64();
+            (
                 member,
                 Outcome::Predicted {
                     prediction,
                     seconds,
                 },
-            ));
-        }
-    }
-    if let Some(member) = group.with_ttt {
-        let tuned = Instant::now();
-        let elapsed = |since: Instant| -> f64 { (fit_time + since.elapsed()).as_secs_f64() };
-        let outcome = match job.ttt(progress) {
-            Ok(()) => {
-                let prediction = extract_both(&mut job, progress);
-                Outcome::Predicted {
-                    prediction,
-                    seconds: elapsed(tuned),
-                }
-            }
-            Err(error) => Outcome::Failed {
-                error,
-                seconds: elapsed(tuned),
-            },
-        };
-        outcomes.push((member, outcome));
-    }
-    outcomes
-}
-
-/// C and R of the job's current state.
-fn extract_both(
-    job: &mut RestoreJob<'_>,
-    progress: &mut dyn FnMut(&Progress) -> bool,
-) -> Prediction {
-    let complete = job.extract(Part::Complete, progress);
-    let restoration = job.extract(Part::Restoration, progress);
-    Prediction {
-        complete,
-        restoration,
-    }
+            )
+        })
+        .collect()
 }

@@ -10,6 +10,7 @@ use crate::data::dataset::TEST_SEED_OFFSET;
 use crate::model::decoder::ShapeDecoderConfig;
 use crate::model::file::{LossSummary, ModelFile, TrainingSummary};
 use crate::restore::job::Stage;
+use crate::restore::join::JoinConfig;
 use crate::train::test_support::{sphere_shapes, tiny_config, trained_tiny};
 use crate::train::{TrainHooks, train};
 
@@ -321,6 +322,53 @@ fn an_evaluation_runs_every_method_and_writes_tables_csv_and_curves() {
     ));
     let info = decoder.read_info().unwrap().info().clone();
     assert_eq!((info.width, info.height), (CURVES_WIDTH, CURVES_HEIGHT));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_join_variant_shares_the_fit_and_the_test_time_training_of_ours() {
+    let dir = temp_dir("join-variant");
+    let config = EvalConfig {
+        datasets: vec![EvalDataset::One],
+        ..quick_config()
+    };
+    let ours = save_tiny(&dir, "ours-mug", "mug", summary(7, 4))
+        .display()
+        .to_string();
+    let options = quick_options();
+    let variant = RestoreOptions {
+        join: JoinConfig {
+            skin_depth: Some(0.05),
+            ..options.join
+        },
+        ..options.clone()
+    };
+    let mut methods = EvalMethod::standard(None, None, Some(&ours), &options);
+    methods.extend(EvalMethod::ours_variant("skin 0.05", Some(&ours), &variant));
+    let (mut fits, mut trainings) = (Vec::new(), 0);
+    let report = evaluate(&config, &mut methods, &mut |p: &EvalProgress<'_>| {
+        if let EvalStage::Restoring { methods, progress } = p.stage {
+            if progress.step == 0 && progress.stage == Stage::Infer {
+                fits.push(methods.to_string());
+            }
+            trainings += usize::from(progress.step == 0 && progress.stage == Stage::Ttt);
+        }
+        true
+    })
+    .unwrap();
+    assert_eq!(
+        fits,
+        ["ours w/o TTT + ours w/ TTT + ours w/o TTT, skin 0.05 + ours w/ TTT, skin 0.05"]
+    );
+    assert_eq!(trainings, 1);
+    let row = |label: &str| report.rows.iter().find(|r| r.method == label).unwrap();
+    // The same networks complete the shape; only the restoration's join differs.
+    for ttt in ["w/o", "w/"] {
+        let plain = row(&format!("ours {ttt} TTT"));
+        let cut = row(&format!("ours {ttt} TTT, skin 0.05"));
+        assert!(plain.complete.is_some(), "{ttt}: {:?}", plain.status);
+        assert_eq!(plain.complete, cut.complete, "{ttt}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

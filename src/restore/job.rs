@@ -18,7 +18,7 @@ use super::extract::{
     largest_components, offset_solid_mesh,
 };
 use super::fit::{FitConfig, Latents, ObservedSamples, OptimiseError, Part, fit_latents};
-use super::join::{FractureJoin, piece_with_most_restoration};
+use super::join::{FractureJoin, JoinConfig, piece_with_most_restoration};
 pub use super::options::{
     FAST_GRID_RESOLUTION, FAST_INFER_ITERATIONS, FAST_POINTS_PER_ITERATION, FAST_SAMPLE_COUNT,
     FAST_TTT_ITERATIONS, FAST_TTT_LEARNING_RATE, InvalidOptions, RestoreOptions,
@@ -208,6 +208,14 @@ impl<'m> RestoreJob<'m> {
     /// The job's settings.
     pub fn options(&self) -> &RestoreOptions {
         &self.options
+    }
+
+    /// Changes how later restorations are joined to the fractured mesh. The join is read only
+    /// by [`RestoreJob::extract`], so one fit and one test-time training serve several joins.
+    pub fn set_join(&mut self, join: JoinConfig) -> Result<(), JobError> {
+        let previous = std::mem::replace(&mut self.options.join, join);
+        self.check_options()
+            .inspect_err(|_| self.options.join = previous)
     }
 
     /// [`RestoreOptions::validate`] as a job error.
