@@ -3,9 +3,10 @@
 #   KIND=baseline bash models/train.sh ...   the DeepSDF-style baselines of `shapemend eval`
 #                                            (f alone, --no-break) as models/baseline-<class>.smm
 #   PRESET=cpu-wide OUT=target/train bash models/train.sh mug   a preset comparison (not shipped)
-# Recipe (models/README.md): 256 procedural shapes per class with Dataset-1 fractures, 30k
-# labelled samples each, 8 shapes x 1024 points per step, Adam 1e-3 / 2e-3 halved every 40
-# epochs, 125 epochs (4000 steps, 33M labelled points), 5 validation shapes every 25 epochs.
+# Recipe (models/README.md; `shapemend train`'s defaults, TrainRecipe::SHIPPED): 256 procedural
+# shapes per class with Dataset-1 fractures, 30k labelled samples each, 8 shapes x 1024 points
+# per step, Adam 1e-3 / 2e-3 halved every 40 epochs, 125 epochs (4000 steps, 33M labelled
+# points), 5 validation shapes every 25 epochs.
 # One worker thread per class and two classes at a time (results are deterministic for a given
 # thread count): about 16 min per pair of classes on the 2-core machine. Checkpoints every 10
 # epochs and logs go to target/train/; a stopped run resumes with RESUME=1.
@@ -27,9 +28,8 @@ resume=()
 [ -n "${RESUME:-}" ] && resume=(--resume)
 train_one() {
   local class=$1
-  "$bin" train --class "$class" --preset "$preset" "${extra[@]}" --shapes 256 --samples 30000 \
-    --epochs 125 --shapes-per-batch 8 --points-per-shape 1024 --network-lr 1e-3 --code-lr 2e-3 \
-    --lr-halving 40 --validation-shapes 5 --validate-every 25 \
+  # The recipe is `shapemend train`'s defaults (TrainRecipe::SHIPPED in src/train/recipe.rs).
+  "$bin" train --class "$class" --preset "$preset" "${extra[@]}" \
     --checkpoint "target/train/$prefix$class.ckpt" --checkpoint-every 10 --threads 1 "${resume[@]}" \
     --out "$out/$prefix$class.smm" > "target/train/$prefix$class.log" 2>&1
 }

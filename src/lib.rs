@@ -7,7 +7,9 @@
 //! - [`geometry`]: meshes, file formats, transforms, inside tests, sampling, marching cubes, metrics;
 //! - [`data`]: procedural shape classes, fractures and labelled sample sets;
 //! - [`model`], [`train`], [`restore`]: the networks, their training and the restore pipeline;
-//! - [`ffi`]: the stable C API.
+//! - [`ffi`]: the stable C API;
+//! - [`eval`], [`bench`], [`render`]: evaluation tables, benchmarks and pictures (the CLI's);
+//! - [`seed`]: the one way sub-seeds are derived.
 
 #![warn(missing_docs)]
 
@@ -19,4 +21,5 @@ pub mod geometry;
 pub mod model;
 pub mod render;
 pub mod restore;
+pub mod seed;
 pub mod train;

@@ -35,7 +35,7 @@ use shapemend::geometry::io::{IoError, MeshFormat, read_mesh_bytes, write_mesh_b
 use shapemend::geometry::mesh::Mesh;
 use shapemend::geometry::transform::UpAxis;
 use shapemend::model::decoder::{DecoderConfig, Latents, Part, ShapeDecoder, ShapeDecoderConfig};
-use shapemend::model::file::{ModelFile, crc32};
+use shapemend::model::file::ModelFile;
 use shapemend::restore::job::{RestoreJob, RestoreOptions};
 use zip::CompressionMethod;
 use zip::write::SimpleFileOptions;
@@ -132,7 +132,7 @@ pub fn resealed(data: &[u8]) -> Option<Vec<u8>> {
     }
     let mut bytes = data.to_vec();
     let body = bytes.len() - 4;
-    let checksum = crc32(&bytes[..body]);
+    let checksum = crc32fast::hash(&bytes[..body]);
     bytes[body..].copy_from_slice(&checksum.to_le_bytes());
     Some(bytes)
 }

@@ -14,7 +14,7 @@ use shapemend::bench::{self, DecoderBenchOptions, bench_decoder};
 use shapemend::data::dataset::{
     TrainingShape, VALIDATION_SEED_OFFSET, make_mesh_training_shapes, make_training_shape,
 };
-use shapemend::data::fracture::{FractureConfig, fracture_mesh, mix_seed};
+use shapemend::data::fracture::{FractureConfig, fracture_mesh};
 use shapemend::data::mesh_files::{
     MeshEntry, list_mesh_files, parse_manifest as parse_mesh_manifest, parse_signed_axis,
     read_upright_unit,
@@ -34,7 +34,8 @@ use shapemend::model::file::ModelFile;
 use shapemend::model::fused::Kernel;
 use shapemend::restore::job::{Progress, RestoreJob, RestoreOptions, Stage};
 use shapemend::restore::join::JoinConfig;
-use shapemend::train::{TrainConfig, TrainHooks, TrainProgress};
+use shapemend::seed::mix_seed;
+use shapemend::train::{TrainConfig, TrainHooks, TrainProgress, TrainRecipe, validation_score};
 
 #[derive(Parser)]
 #[command(name = "shapemend", version, about = "Restore broken 3D objects", long_about = None)]
@@ -182,10 +183,10 @@ enum Command {
         #[arg(long)]
         class: String,
         /// Architecture preset (paper, deepmend, cpu, cpu-wide, tiny, deepsdf).
-        #[arg(long, default_value = "cpu")]
+        #[arg(long, default_value = TrainRecipe::SHIPPED.preset)]
         preset: String,
-        /// Procedural training shapes to generate (default 64, or 0 with `--meshes`: give a
-        /// count to mix procedural shapes of the class into a mesh folder's).
+        /// Procedural training shapes to generate (default: the shipped recipe's 256, or 0 with
+        /// `--meshes`: give a count to mix procedural shapes of the class into a mesh folder's).
         #[arg(long)]
         shapes: Option<usize>,
         /// Train on your own meshes: every mesh file under DIR (any readable format and units),
@@ -206,31 +207,30 @@ enum Command {
         #[arg(long, default_value = "0.05..0.20", value_parser = parse_range)]
         removed: (f32, f32),
         /// Labelled samples per training shape.
-        #[arg(long, default_value_t = 100_000)]
+        #[arg(long, default_value_t = TrainRecipe::SHIPPED.samples)]
         samples: usize,
         /// Training epochs.
-        #[arg(long, default_value_t = 200)]
+        #[arg(long, default_value_t = TrainRecipe::SHIPPED.epochs)]
         epochs: usize,
         /// Shapes per step.
-        #[arg(long, default_value_t = 8)]
+        #[arg(long, default_value_t = TrainRecipe::SHIPPED.shapes_per_batch)]
         shapes_per_batch: usize,
         /// Points per shape and step.
-        #[arg(long, default_value_t = 4096)]
+        #[arg(long, default_value_t = TrainRecipe::SHIPPED.points_per_shape)]
         points_per_shape: usize,
         /// Seed of data and training.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Both learning rates halve every this many epochs (0: never; default: a quarter of
-        /// the epochs, as the reference's 500 of 2001).
-        #[arg(long)]
-        lr_halving: Option<usize>,
+        /// Both learning rates halve every this many epochs (0: never).
+        #[arg(long, default_value_t = TrainRecipe::SHIPPED.lr_halving_epochs)]
+        lr_halving: usize,
         /// Validation shapes (never trained on) whose Chamfer distance after a latent fit picks
         /// the epoch that is kept; 0 keeps the last epoch. With `--meshes`, this many mesh files
         /// (at most a quarter) are held out of training for it.
-        #[arg(long, default_value_t = 4)]
+        #[arg(long, default_value_t = TrainRecipe::SHIPPED.validation_shapes)]
         validation_shapes: usize,
         /// Validate every this many epochs (and after the last).
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = TrainRecipe::SHIPPED.validate_every)]
         validate_every: usize,
         /// Write a resumable checkpoint here every `--checkpoint-every` epochs.
         #[arg(long)]
@@ -245,10 +245,10 @@ enum Command {
         #[arg(long)]
         no_break: bool,
         /// Adam learning rate of the networks at epoch 1 (reference 5e-4).
-        #[arg(long, default_value_t = 5e-4)]
+        #[arg(long, default_value_t = TrainRecipe::SHIPPED.network_lr)]
         network_lr: f64,
         /// Adam learning rate of the training codes at epoch 1 (reference 1e-3).
-        #[arg(long, default_value_t = 1e-3)]
+        #[arg(long, default_value_t = TrainRecipe::SHIPPED.code_lr)]
         code_lr: f64,
         /// Worker threads (0: all cores).
         #[arg(long, default_value_t = 0)]
@@ -576,7 +576,11 @@ fn run(command: Command) -> CliResult {
             out,
         } => {
             let procedural = ShapeClass::from_name(&class).ok();
-            let shapes = shapes.unwrap_or(if meshes.is_some() { 0 } else { 64 });
+            let shapes = shapes.unwrap_or(if meshes.is_some() {
+                0
+            } else {
+                TrainRecipe::SHIPPED.shapes
+            });
             if procedural.is_none() && (meshes.is_none() || shapes > 0) {
                 return Err(format!(
                     "{class:?} is not a procedural class (mug, bottle, vase, table, chair): \
@@ -608,7 +612,7 @@ fn run(command: Command) -> CliResult {
                 threads,
                 network_lr,
                 code_lr,
-                lr_halving_epochs: lr_halving.unwrap_or(epochs.div_ceil(4)),
+                lr_halving_epochs: lr_halving,
                 validate_every: if validation_shapes > 0 {
                     validate_every
                 } else {
@@ -1231,55 +1235,6 @@ fn fracture_mesh_files(
         );
     }
     shapes
-}
-
-/// Latent-fit settings of a validation: a fraction of a restore's, enough to rank epochs.
-fn validation_options(seed: u64) -> RestoreOptions {
-    RestoreOptions {
-        seed,
-        infer_iterations: 100,
-        ttt_iterations: 0,
-        points_per_iteration: 2000,
-        // 40 nodes (spacing 0.03) cannot resolve a vase's wall: 65 can.
-        grid_resolution: 65,
-        sample_count: 20_000,
-        ..RestoreOptions::default()
-    }
-}
-
-/// Chamfer distance a validation charges for a restore that produced no surface (far above any
-/// real distance of shapes inside the unit cube).
-const VALIDATION_FAILURE_CD: f64 = 1.0;
-
-/// Means over `shapes` of CD(C) and CD(R) (2000 points, METHOD §7) after a latent fit to F
-/// alone; CD(R) is 0 for a model without a break network, which predicts no R.
-fn validation_score(model: &ShapeDecoder, shapes: &[TrainingShape], seed: u64) -> (f64, f64) {
-    let mut totals = [0.0f64; 2];
-    for shape in shapes {
-        let mut parts = vec![(Part::Complete, &shape.meshes.complete)];
-        if model.break_.is_some() {
-            parts.push((Part::Restoration, &shape.meshes.restoration));
-        }
-        let mut job = RestoreJob::new(model, validation_options(seed));
-        let mut quiet = |_: &Progress| true;
-        if job.set_fractured_mesh(&shape.meshes.fractured).is_err()
-            || job.infer(&mut quiet).is_err()
-        {
-            for total in totals.iter_mut().take(parts.len()) {
-                *total += VALIDATION_FAILURE_CD;
-            }
-            continue;
-        }
-        for (total, (part, truth)) in totals.iter_mut().zip(parts) {
-            *total += job
-                .extract(part, &mut quiet)
-                .ok()
-                .and_then(|mesh| chamfer(&mesh, truth, DEFAULT_CHAMFER_SAMPLES, seed).ok())
-                .map_or(VALIDATION_FAILURE_CD, |report| report.chamfer);
-        }
-    }
-    let count = shapes.len().max(1) as f64;
-    (totals[0] / count, totals[1] / count)
 }
 
 /// Generates and fractures `count` shapes of `class` with seeds `first_seed + i`, in parallel.

@@ -28,12 +28,13 @@ use thiserror::Error;
 
 use crate::data::fracture::{
     Fracture, FractureConfig, FractureError, FractureOutput, FractureSummary, PartMeshes,
-    fracture_mesh_seeds, fracture_solid, mix_seed,
+    fracture_mesh_seeds, fracture_solid,
 };
 use crate::data::samples::{SampleError, SampleSet};
 use crate::data::shapes::{ProceduralShape, ShapeClass};
 use crate::geometry::Mesh;
 use crate::geometry::io::{IoError, MeshFormat, write_mesh};
+use crate::seed::mix_seed;
 
 /// Version of the manifest layout.
 pub const MANIFEST_FORMAT: u32 = 1;

@@ -48,6 +48,7 @@ use crate::data::samples::{SampleError, SampleSet, generate_samples};
 use crate::geometry::marching_cubes::marching_cubes_closed;
 use crate::geometry::winding::WindingNumber;
 use crate::geometry::{Aabb, GridSpec, Mesh, Occupancy, Similarity, Solid, UpAxis};
+use crate::seed::mix_seed;
 
 pub use noise::{FractalNoise, VALUE_NOISE_GRADIENT_BOUND, value_noise};
 
@@ -616,18 +617,6 @@ impl Fracture {
             kind,
         }
     }
-}
-
-/// SplitMix64's finaliser over a seed and a stream number: independent, reproducible sub-seeds
-/// for the attempts, the samples and the shapes of a data set.
-pub fn mix_seed(seed: u64, stream: u64) -> u64 {
-    let mut z = seed
-        ^ stream
-            .wrapping_mul(0x9e37_79b9_7f4a_7c15)
-            .wrapping_add(0x6a09_e667_f3bc_c909);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
 }
 
 /// A uniform draw from a closed range (its start when it is a single value).
@@ -1304,7 +1293,7 @@ impl<'a> PreparedSolid<'a> {
             })?;
         let samples = generate_samples(
             complete,
-            &fracture,
+            &fracture.tool,
             (&meshes.complete, &meshes.fractured, &meshes.restoration),
             &model_from_fracture,
             config.samples,

@@ -34,14 +34,12 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use glam::{Mat3, Vec3};
-use rand::Rng;
-use rand::seq::SliceRandom;
 use thiserror::Error;
 
-use crate::data::fracture::{Fracture, mix_seed};
 use crate::geometry::sampling::{sample_box, sample_near_surface};
 use crate::geometry::transform::MODEL_DOMAIN_HALF_EXTENT;
-use crate::geometry::{Aabb, Mesh, Occupancy, Similarity, Solid};
+use crate::geometry::{Aabb, Mesh, Occupancy, Similarity};
+use crate::seed::mix_seed;
 
 /// Bit of [`SampleSet::labels`]: the point is inside the complete shape C.
 pub const LABEL_COMPLETE: u8 = 1 << 0;
@@ -227,6 +225,12 @@ pub enum SampleError {
     /// A mesh to sample near is empty.
     #[error("cannot sample near the surface of the empty {0} mesh")]
     EmptyMesh(&'static str),
+    /// A set to draw from has no points.
+    #[error("the sample set is empty")]
+    EmptySet,
+    /// A set to index holds more points than 32-bit indices reach.
+    #[error("{0} points in one sample set: at most 2³² are indexed")]
+    TooManyPoints(usize),
 }
 
 /// Points in the model frame with one label byte each (bits `LABEL_*`, see the module docs), and
@@ -288,35 +292,6 @@ impl SampleSet {
         }
     }
 
-    /// `count` indices, half of points inside `label_bit` (`label & label_bit != 0`) and half
-    /// outside, shuffled.
-    ///
-    /// The inside half gets `count / 2`, the outside half the rest. A side with at least as many
-    /// points as it needs is drawn without replacement; a smaller side is drawn with replacement.
-    /// When one side has no points at all, all `count` indices come from the other side (so the
-    /// batch size stays fixed and the caller can see the imbalance in the labels); when the set is
-    /// empty the result is empty.
-    pub fn draw_balanced<R: Rng + ?Sized>(
-        &self,
-        label_bit: u8,
-        count: usize,
-        rng: &mut R,
-    ) -> Vec<u32> {
-        let (inside, outside): (Vec<u32>, Vec<u32>) =
-            (0..self.len() as u32).partition(|&i| self.labels[i as usize] & label_bit != 0);
-        let (n_in, n_out) = match (inside.is_empty(), outside.is_empty()) {
-            (true, true) => return Vec::new(),
-            (true, false) => (0, count),
-            (false, true) => (count, 0),
-            (false, false) => (count / 2, count - count / 2),
-        };
-        let mut drawn = Vec::with_capacity(count);
-        draw_from(&inside, n_in, rng, &mut drawn);
-        draw_from(&outside, n_out, rng, &mut drawn);
-        drawn.shuffle(rng);
-        drawn
-    }
-
     /// Checks lengths, finite points, label consistency and the transform.
     pub fn validate(&self) -> Result<(), SampleError> {
         if self.points.len() != self.labels.len() {
@@ -361,7 +336,7 @@ impl SampleSet {
             bytes.extend_from_slice(&c.to_le_bytes());
         }
         bytes.extend_from_slice(&self.labels);
-        let crc = crc32(&bytes);
+        let crc = crc32fast::hash(&bytes);
         bytes.extend_from_slice(&crc.to_le_bytes());
         Ok(bytes)
     }
@@ -421,7 +396,7 @@ impl SampleSet {
         let n = count as usize;
         let body = bytes.len() - CHECKSUM_BYTES;
         let stored = read_u32(bytes, body);
-        let computed = crc32(&bytes[..body]);
+        let computed = crc32fast::hash(&bytes[..body]);
         if stored != computed {
             return Err(SampleError::ChecksumMismatch { stored, computed });
         }
@@ -485,15 +460,16 @@ impl SampleSet {
 /// N(0, [`NEAR_SURFACE_SIGMA`]²) noise on each coordinate in the model frame), half uniform in the
 /// model domain cube [−[`MODEL_DOMAIN_HALF_EXTENT`], +[`MODEL_DOMAIN_HALF_EXTENT`]]³.
 ///
-/// `meshes` are C, F and R in the fracture frame (the frame of `complete` and the tool);
-/// `to_model` maps that frame into the model frame (the F-normalised one). Points are returned in
-/// the model frame, near-surface ones first (C, F, R), then the uniform ones; each label is the
-/// exact occupancy of C and of the tool at the point mapped back into the fracture frame. With
+/// `complete` is C's occupancy and `removed` the removed region's (a fracture's tool: R = C ∩
+/// removed, B its complement), both in the frame of `meshes`, which are C, F and R; `to_model`
+/// maps that frame into the model frame (the F-normalised one). Points are returned in the model
+/// frame, near-surface ones first (C, F, R), then the uniform ones; each label is the exact
+/// occupancy of C and of the removed region at the point mapped back into that frame. With
 /// `count` odd the uniform half gets the extra point; the near half splits with the remainder
 /// going to C, then F. Deterministic for `seed` on any thread count.
 pub fn generate_samples(
-    complete: &dyn Solid,
-    fracture: &Fracture,
+    complete: &dyn Occupancy,
+    removed: &dyn Occupancy,
     meshes: (&Mesh, &Mesh, &Mesh),
     to_model: &Similarity,
     count: usize,
@@ -534,7 +510,7 @@ pub fn generate_samples(
     sources.extend(std::iter::repeat_n(SampleSource::Uniform, uniform));
     let in_frame: Vec<Vec3> = points.iter().map(|&q| to_model.to_caller(q)).collect();
     let in_complete = complete.contains_batch(&in_frame);
-    let in_tool = fracture.tool.contains_batch(&in_frame);
+    let in_tool = removed.contains_batch(&in_frame);
     let labels = in_complete
         .iter()
         .zip(&in_tool)
@@ -546,23 +522,6 @@ pub fn generate_samples(
         labels,
         model_from_frame: *to_model,
     })
-}
-
-/// Appends `count` indices drawn from `pool`: distinct when the pool is large enough, with
-/// replacement otherwise. Nothing for an empty pool.
-fn draw_from<R: Rng + ?Sized>(pool: &[u32], count: usize, rng: &mut R, out: &mut Vec<u32>) {
-    if pool.is_empty() || count == 0 {
-        return;
-    }
-    if pool.len() >= count {
-        out.extend(
-            rand::seq::index::sample(rng, pool.len(), count)
-                .into_iter()
-                .map(|i| pool[i]),
-        );
-    } else {
-        out.extend((0..count).map(|_| pool[rng.random_range(0..pool.len())]));
-    }
 }
 
 fn read_u32(bytes: &[u8], at: usize) -> u32 {
@@ -605,38 +564,11 @@ fn similarity_is_valid(s: &Similarity) -> bool {
     finite && s.scale > 0.0 && orthonormal && r.determinant() > 0.0
 }
 
-/// CRC-32 (IEEE 802.3, reflected, as zlib and PNG compute it) of `bytes`.
-pub fn crc32(bytes: &[u8]) -> u32 {
-    const TABLE: [u32; 256] = {
-        let mut table = [0u32; 256];
-        let mut i = 0;
-        while i < 256 {
-            let mut c = i as u32;
-            let mut k = 0;
-            while k < 8 {
-                c = if c & 1 != 0 {
-                    0xedb8_8320 ^ (c >> 1)
-                } else {
-                    c >> 1
-                };
-                k += 1;
-            }
-            table[i] = c;
-            i += 1;
-        }
-        table
-    };
-    !bytes.iter().fold(!0u32, |crc, &b| {
-        TABLE[((crc ^ u32::from(b)) & 0xff) as usize] ^ (crc >> 8)
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::data::fracture::{FractureConfig, fracture_solid};
-    use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
+    use crate::geometry::Solid;
 
     /// An exact ball of radius 0.4 off the origin, so the model frame is not the identity.
     struct Ball;
@@ -690,15 +622,9 @@ mod tests {
     /// Rewrites the checksum after a deliberate edit, so the check behind it is reached.
     fn resealed(mut bytes: Vec<u8>) -> Vec<u8> {
         let body = bytes.len() - CHECKSUM_BYTES;
-        let crc = crc32(&bytes[..body]);
+        let crc = crc32fast::hash(&bytes[..body]);
         bytes[body..].copy_from_slice(&crc.to_le_bytes());
         bytes
-    }
-
-    #[test]
-    fn crc_matches_the_standard_check_value() {
-        assert_eq!(crc32(b"123456789"), 0xcbf4_3926);
-        assert_eq!(crc32(b""), 0);
     }
 
     #[test]
@@ -873,64 +799,6 @@ mod tests {
                 labels: 4
             })
         ));
-    }
-
-    #[test]
-    fn balanced_draws_are_balanced_and_handle_small_and_empty_sides() {
-        let mut set = SampleSet::default();
-        for i in 0..1000 {
-            set.points.push([i as f32, 0.0, 0.0]);
-            set.labels
-                .push(label_for(i < 900, true, SampleSource::Uniform));
-        }
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let draw = set.draw_balanced(LABEL_COMPLETE, 200, &mut rng);
-        assert_eq!(draw.len(), 200);
-        assert_eq!(
-            draw.iter()
-                .filter(|&&i| set.is_inside(i as usize, LABEL_COMPLETE))
-                .count(),
-            100
-        );
-        let mut distinct = draw.clone();
-        distinct.sort_unstable();
-        distinct.dedup();
-        assert_eq!(
-            distinct.len(),
-            200,
-            "both sides are large enough: no repeats"
-        );
-        // Shuffled: the inside half is not simply the first half.
-        assert!(
-            draw[..100]
-                .iter()
-                .any(|&i| !set.is_inside(i as usize, LABEL_COMPLETE))
-        );
-
-        // 100 outside points cannot fill a side of 500: drawn with replacement.
-        let big = set.draw_balanced(LABEL_COMPLETE, 1001, &mut rng);
-        let outside = big
-            .iter()
-            .filter(|&&i| !set.is_inside(i as usize, LABEL_COMPLETE))
-            .count();
-        assert_eq!((big.len(), outside), (1001, 501));
-
-        // Every point is in B: all from the inside, none invented.
-        let one_sided = set.draw_balanced(LABEL_BREAK, 50, &mut rng);
-        assert_eq!(one_sided.len(), 50);
-        assert!(
-            one_sided
-                .iter()
-                .all(|&i| set.is_inside(i as usize, LABEL_BREAK))
-        );
-        assert!(
-            SampleSet::default()
-                .draw_balanced(LABEL_COMPLETE, 10, &mut rng)
-                .is_empty()
-        );
-
-        let again = set.draw_balanced(LABEL_COMPLETE, 200, &mut ChaCha8Rng::seed_from_u64(1));
-        assert_eq!(again, draw, "deterministic for a seeded rng");
     }
 
     #[test]

@@ -12,9 +12,10 @@ use std::path::{Path, PathBuf};
 use glam::Vec3;
 
 use super::{EvalDataset, TestObject};
-use crate::data::fracture::{FractureConfig, fracture_mesh, mix_seed};
+use crate::data::fracture::{FractureConfig, fracture_mesh};
 use crate::data::mesh_files::{self, MeshEntry};
 use crate::data::shapes::ShapeClass;
+use crate::seed::mix_seed;
 
 /// Stream of [`mix_seed`] giving a mesh object's fracture seed.
 const FRACTURE_SEED_STREAM: u64 = 0x00f1_1e5e;

@@ -43,11 +43,12 @@ use std::path::PathBuf;
 use thiserror::Error;
 
 use crate::data::dataset::{DatasetError, TEST_SEED_OFFSET, fracture_seed, make_training_shape};
-use crate::data::fracture::{FractureConfig, PartMeshes, mix_seed};
+use crate::data::fracture::{FractureConfig, PartMeshes};
 use crate::data::shapes::ShapeClass;
 use crate::geometry::Mesh;
 use crate::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, JoinReport, chamfer, join_report};
 use crate::restore::job::{JobError, Progress, ProgressFn, RestoreOptions};
+use crate::seed::mix_seed;
 
 pub use baseline::difference_mesh;
 pub use curves::{CURVES_HEIGHT, CURVES_WIDTH, write_curves_png};

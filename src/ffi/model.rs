@@ -154,7 +154,6 @@ mod tests {
     use super::test_support::tiny_model_bytes;
     use super::*;
     use crate::ffi::status::*;
-    use crate::model::file::crc32;
     use std::ffi::{CStr, CString};
     use std::ptr::{null, null_mut};
 
@@ -172,7 +171,7 @@ mod tests {
     /// `bytes` with its trailing checksum recomputed, so only the change made is wrong.
     fn resealed(mut bytes: Vec<u8>) -> Vec<u8> {
         let body = bytes.len() - 4;
-        let checksum = crc32(&bytes[..body]);
+        let checksum = crc32fast::hash(&bytes[..body]);
         bytes[body..].copy_from_slice(&checksum.to_le_bytes());
         bytes
     }

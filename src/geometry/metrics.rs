@@ -15,6 +15,7 @@ use super::Occupancy;
 use super::mesh::MeshError;
 use super::sampling::{SurfaceSample, sample_box, sample_surface};
 use super::winding::WindingNumber;
+use crate::seed::mix_seed;
 
 /// Surface samples per mesh in the paper's evaluation tables.
 pub const DEFAULT_CHAMFER_SAMPLES: usize = 2000;
@@ -115,8 +116,8 @@ pub fn chamfer(
     if samples == 0 {
         return Err(MetricsError::NoSamples);
     }
-    let samples_a = surface_samples(a, "a", samples, derived_seed(seed, 0))?;
-    let samples_b = surface_samples(b, "b", samples, derived_seed(seed, 1))?;
+    let samples_a = surface_samples(a, "a", samples, mix_seed(seed, 0))?;
+    let samples_b = surface_samples(b, "b", samples, mix_seed(seed, 1))?;
     let points_a: Vec<[f32; 3]> = samples_a.iter().map(|s| s.position.to_array()).collect();
     let points_b: Vec<[f32; 3]> = samples_b.iter().map(|s| s.position.to_array()).collect();
     let (tree_a, tree_b) = (NearestIndex::new(&points_a), NearestIndex::new(&points_b));
@@ -198,7 +199,7 @@ pub fn join_report(
     let truth_solid = WindingNumber::new(truth);
 
     // Overlap: points in R_pred's box, those inside R_pred, and of those the ones inside F.
-    let in_box = sample_box(predicted.bbox(), 4 * samples, derived_seed(seed, 10));
+    let in_box = sample_box(predicted.bbox(), 4 * samples, mix_seed(seed, 10));
     let inside_predicted = predicted_solid.contains_batch(&in_box);
     let inside_points: Vec<Vec3> = in_box
         .iter()
@@ -214,7 +215,7 @@ pub fn join_report(
     };
 
     // Interface fit: true interface points to R_pred's surface.
-    let truth_points: Vec<Vec3> = sample_surface(truth, samples, derived_seed(seed, 11))
+    let truth_points: Vec<Vec3> = sample_surface(truth, samples, mix_seed(seed, 11))
         .iter()
         .map(|s| s.position)
         .collect();
@@ -232,7 +233,7 @@ pub fn join_report(
     };
 
     // Artefacts: F's outer surface points with R_pred close by.
-    let f_points: Vec<Vec3> = sample_surface(fractured, samples, derived_seed(seed, 12))
+    let f_points: Vec<Vec3> = sample_surface(fractured, samples, mix_seed(seed, 12))
         .iter()
         .map(|s| s.position)
         .collect();
@@ -297,14 +298,6 @@ fn surface_samples(
         return Err(MetricsError::EmptySurface { which });
     }
     Ok(drawn)
-}
-
-/// A seed for a sub-task, decorrelated from `seed` and from other sub-tasks (SplitMix64).
-fn derived_seed(seed: u64, task: u64) -> u64 {
-    let mut z = seed ^ task.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 fn finite_points(points: &[Vec3]) -> Vec<[f32; 3]> {

@@ -183,7 +183,7 @@ impl ModelFile {
         out.extend_from_slice(&length_u32(header.len(), "header")?.to_le_bytes());
         out.extend_from_slice(&header);
         write_tensor_table(&tensors, &mut out)?;
-        let checksum = crc32(&out);
+        let checksum = crc32fast::hash(&out);
         out.extend_from_slice(&checksum.to_le_bytes());
         Ok(out)
     }
@@ -368,7 +368,7 @@ pub(crate) fn checked_body<'a>(
     }
     let (content, stored) = bytes.split_at(bytes.len() - 4);
     let stored = u32::from_le_bytes([stored[0], stored[1], stored[2], stored[3]]);
-    if crc32(content) != stored {
+    if crc32fast::hash(content) != stored {
         return Err(ModelFileError::Format(
             "checksum mismatch (corrupt or truncated)".into(),
         ));
@@ -424,34 +424,6 @@ fn check_architecture_size(architecture: &ShapeDecoderConfig) -> Result<(), Mode
         .map_err(|e| ModelFileError::Format(e.to_string()))
 }
 
-/// CRC-32 (IEEE 802.3, reflected, as in zip and PNG).
-pub fn crc32(bytes: &[u8]) -> u32 {
-    const TABLE: [u32; 256] = {
-        let mut table = [0u32; 256];
-        let mut n = 0;
-        while n < 256 {
-            let mut c = n as u32;
-            let mut k = 0;
-            while k < 8 {
-                c = if c & 1 != 0 {
-                    0xEDB8_8320 ^ (c >> 1)
-                } else {
-                    c >> 1
-                };
-                k += 1;
-            }
-            table[n] = c;
-            n += 1;
-        }
-        table
-    };
-    let mut crc = !0u32;
-    for byte in bytes {
-        crc = TABLE[((crc ^ u32::from(*byte)) & 0xFF) as usize] ^ (crc >> 8);
-    }
-    !crc
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -492,13 +464,8 @@ mod tests {
     /// Replaces the checksum so that a deliberate edit reaches the later checks.
     fn reseal(bytes: &mut [u8]) {
         let n = bytes.len() - 4;
-        let checksum = crc32(&bytes[..n]);
+        let checksum = crc32fast::hash(&bytes[..n]);
         bytes[n..].copy_from_slice(&checksum.to_le_bytes());
-    }
-
-    #[test]
-    fn crc32_matches_the_standard_check_value() {
-        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
     }
 
     #[test]
