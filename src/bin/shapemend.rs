@@ -398,6 +398,10 @@ enum Command {
         /// fits and test-time trained networks (methods "ours …, skin D").
         #[arg(long)]
         compare_join_skin_depth: Option<f32>,
+        /// Also write every object's meshes (F, the truth, each method's C and R) and pictures
+        /// (each method's R on F, and the true R) under this directory, one folder per object.
+        #[arg(long)]
+        save_meshes: Option<PathBuf>,
         /// Output directory (eval.md, eval.csv, eval-curves.png).
         #[arg(long)]
         out: PathBuf,
@@ -712,6 +716,7 @@ fn run(command: Command) -> CliResult {
             join_margin,
             join_skin_depth,
             compare_join_skin_depth,
+            save_meshes,
             out,
         } => {
             let meshes = match (manifest, mesh_root) {
@@ -765,6 +770,7 @@ fn run(command: Command) -> CliResult {
                 objects_per_class: objects,
                 base_seed: seed,
                 meshes,
+                save_meshes,
                 ..EvalConfig::default()
             };
             let mut methods = EvalMethod::standard(

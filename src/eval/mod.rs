@@ -38,15 +38,16 @@ mod report;
 mod tests;
 
 use std::fmt;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
 use crate::data::dataset::{DatasetError, TEST_SEED_OFFSET, fracture_seed, make_training_shape};
 use crate::data::fracture::{FractureConfig, PartMeshes};
 use crate::data::shapes::ShapeClass;
-use crate::geometry::Mesh;
+use crate::geometry::io::{MeshFormat, write_mesh};
 use crate::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, JoinReport, chamfer, join_report};
+use crate::geometry::{Mesh, UpAxis};
 use crate::restore::job::{JobError, Progress, ProgressFn, RestoreOptions};
 use crate::seed::mix_seed;
 
@@ -192,6 +193,10 @@ pub struct EvalConfig {
     /// Test objects from mesh files instead of procedural shapes (`objects_per_class` and
     /// `base_seed` are then unused): the root directory and the objects under it.
     pub meshes: Option<(PathBuf, Vec<MeshObject>)>,
+    /// Write every object's meshes and pictures under this directory: per object a folder
+    /// `<dataset>-<class>-<index>` with F, the true C and R, and each method's C, R and a
+    /// picture of F with its R (`shapemend render`'s four views).
+    pub save_meshes: Option<PathBuf>,
 }
 
 impl Default for EvalConfig {
@@ -206,6 +211,7 @@ impl Default for EvalConfig {
             dense_samples: DENSE_CHAMFER_SAMPLES,
             metric_seed: 0,
             meshes: None,
+            save_meshes: None,
         }
     }
 }
@@ -645,6 +651,9 @@ fn evaluate_object(
         restoration_normals: restoration_dense.1,
     };
     let outcomes = prepared.run(methods, &object.meshes.fractured, report)?;
+    if let Some(root) = &config.save_meshes {
+        save_object(root, object, labels, &outcomes)?;
+    }
     let mut rows = Vec::with_capacity(labels.len());
     for (label, outcome) in labels.iter().zip(outcomes) {
         if !report(EvalStage::Scoring { method: label }) {
@@ -712,6 +721,78 @@ fn evaluate_object(
     }
     Ok(rows)
 }
+
+/// Writes one object's meshes and pictures to `root/<dataset>-<class>-<index>/`: `fractured.stl`,
+/// `complete.stl` and `restoration.stl` (the truth), and per method that predicted, its
+/// `<method>-complete.stl` and `<method>-restoration.stl` (method labels made file-safe) and
+/// `<method>.png` ([`crate::render::render_restoration_png`]: F grey, its restoration coloured),
+/// beside `truth.png`, so a table's numbers can be looked at.
+fn save_object(
+    root: &Path,
+    object: &TestObject,
+    labels: &[String],
+    outcomes: &[methods::Outcome],
+) -> Result<(), EvalError> {
+    let dir = root.join(format!(
+        "{}-{}-{:02}",
+        object.dataset.key(),
+        object.class.name(),
+        object.index
+    ));
+    std::fs::create_dir_all(&dir).map_err(|source| EvalError::Io {
+        path: dir.clone(),
+        source,
+    })?;
+    let write = |mesh: &Mesh, name: &str| -> Result<(), EvalError> {
+        let path = dir.join(name);
+        write_mesh(mesh, &path, Some(MeshFormat::Stl)).map_err(|e| EvalError::Io {
+            path,
+            source: std::io::Error::other(e.to_string()),
+        })
+    };
+    let picture = |restoration: &Mesh, name: &str| -> Result<(), EvalError> {
+        let path = dir.join(name);
+        crate::render::render_restoration_png(
+            &object.meshes.fractured,
+            restoration,
+            UpAxis::Y,
+            SAVED_PICTURE_SIZE,
+            SAVED_PICTURE_SIZE,
+            &path,
+        )?;
+        Ok(())
+    };
+    write(&object.meshes.fractured, "fractured.stl")?;
+    write(&object.meshes.complete, "complete.stl")?;
+    write(&object.meshes.restoration, "restoration.stl")?;
+    picture(&object.meshes.restoration, "truth.png")?;
+    for (label, outcome) in labels.iter().zip(outcomes) {
+        let methods::Outcome::Predicted { prediction, .. } = outcome else {
+            continue;
+        };
+        let slug: String = label
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '.' {
+                    c
+                } else {
+                    '-'
+                }
+            })
+            .collect();
+        if let Ok(complete) = &prediction.complete {
+            write(complete, &format!("{slug}-complete.stl"))?;
+        }
+        if let Ok(restoration) = &prediction.restoration {
+            write(restoration, &format!("{slug}-restoration.stl"))?;
+            picture(restoration, &format!("{slug}.png"))?;
+        }
+    }
+    Ok(())
+}
+
+/// Width and height of the pictures [`save_object`] draws.
+const SAVED_PICTURE_SIZE: u32 = 600;
 
 /// Scores a predicted part, or records why it cannot be scored.
 fn score_part(

@@ -77,6 +77,7 @@ fn quick_config() -> EvalConfig {
         dense_samples: 12_000,
         metric_seed: 11,
         meshes: None,
+        save_meshes: None,
     }
 }
 
@@ -328,8 +329,10 @@ fn an_evaluation_runs_every_method_and_writes_tables_csv_and_curves() {
 #[test]
 fn a_join_variant_shares_the_fit_and_the_test_time_training_of_ours() {
     let dir = temp_dir("join-variant");
+    let saved = dir.join("saved");
     let config = EvalConfig {
         datasets: vec![EvalDataset::One],
+        save_meshes: Some(saved.clone()),
         ..quick_config()
     };
     let ours = save_tiny(&dir, "ours-mug", "mug", summary(7, 4))
@@ -368,6 +371,31 @@ fn a_join_variant_shares_the_fit_and_the_test_time_training_of_ours() {
         let cut = row(&format!("ours {ttt} TTT, skin 0.05"));
         assert!(plain.complete.is_some(), "{ttt}: {:?}", plain.status);
         assert_eq!(plain.complete, cut.complete, "{ttt}");
+    }
+    // The object's folder holds F, the truth and each method's meshes and picture.
+    let object = saved.join("dataset1-mug-00");
+    for file in [
+        "fractured.stl",
+        "complete.stl",
+        "restoration.stl",
+        "truth.png",
+    ] {
+        assert!(object.join(file).is_file(), "{file}");
+    }
+    for (label, slug) in [
+        ("ours w/ TTT", "ours-w--TTT"),
+        ("ours w/o TTT, skin 0.05", "ours-w-o-TTT--skin-0.05"),
+    ] {
+        let row = row(label);
+        assert!(
+            object.join(format!("{slug}-complete.stl")).is_file(),
+            "{label}"
+        );
+        assert_eq!(
+            object.join(format!("{slug}.png")).is_file(),
+            row.restoration.is_some(),
+            "{label}"
+        );
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
