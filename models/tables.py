@@ -1,0 +1,95 @@
+#!/usr/bin/env python3
+"""Compact tables of models/README.md from the eval.csv files `shapemend eval` writes.
+
+    python3 models/tables.py docs/eval/dataset1/eval.csv [--variant "skin 0.05"]
+
+Prints, per data set of the file, CD x1e-4 at 30k points (mean / median over objects) of the
+complete shape (C) and the restoration (R) for the baseline, ours w/o and w/ TTT, and how often
+TTT lowered R (at 2000 points, as eval.md counts it); with --variant, the same two rows of ours under that label suffix beside them, and
+the join metrics of every ours method. Failed or skipped rows are counted, never averaged.
+"""
+import argparse
+import csv
+import statistics
+from collections import defaultdict
+
+BASE, WITHOUT, WITH = "DeepSDF-style", "ours w/o TTT", "ours w/ TTT"
+
+
+def mean_median(values):
+    if not values:
+        return "–"
+    return f"{statistics.mean(values):.2f} / {statistics.median(values):.2f}"
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("csv")
+    parser.add_argument("--variant", help="label suffix of a join variant, e.g. 'skin 0.05'")
+    args = parser.parse_args()
+    rows = list(csv.DictReader(open(args.csv)))
+    methods = [BASE, WITHOUT, WITH]
+    if args.variant:
+        methods += [f"{WITHOUT}, {args.variant}", f"{WITH}, {args.variant}"]
+    by = defaultdict(dict)  # (dataset, class, object) -> method -> row
+    for row in rows:
+        by[(row["dataset"], row["class"], row["object"])][row["method"]] = row
+    datasets = sorted({key[0] for key in by})
+    for dataset in datasets:
+        classes = []
+        for key in by:
+            if key[0] == dataset and key[1] not in classes:
+                classes.append(key[1])
+        print(f"\n{dataset}: CD x1e-4 at 30k points, mean / median (failed restores in parentheses)\n")
+        header = ["class", "objects"]
+        header += [f"C {m}" for m in methods] + [f"R {m}" for m in methods]
+        header += ["TTT better on R"]
+        if args.variant:
+            header += ["skin better on R w/ TTT"]
+        print("| " + " | ".join(header) + " |")
+        print("|---|" + "---:|" * (len(header) - 1))
+        for cls in classes + ["all"]:
+            keys = [k for k in by if k[0] == dataset and (cls == "all" or k[1] == cls)]
+            cells = [cls, str(len(keys))]
+            for part in ["cd_complete_dense_e4", "cd_restoration_dense_e4"]:
+                for m in methods:
+                    values, failed = [], 0
+                    for k in keys:
+                        row = by[k].get(m)
+                        if row is None or row["status"] != "ok" or row[part] == "":
+                            failed += 1
+                        else:
+                            values.append(float(row[part]))
+                    cells.append(mean_median(values) + (f" ({failed})" if failed else ""))
+
+            def better(a, b):
+                wins = total = 0
+                for k in keys:
+                    ra, rb = by[k].get(a), by[k].get(b)
+                    if ra and rb and ra["status"] == rb["status"] == "ok":
+                        total += 1
+                        wins += float(ra["cd_restoration_e4"]) < float(rb["cd_restoration_e4"])
+                return f"{wins} of {total}"
+
+            cells.append(better(WITH, WITHOUT))
+            if args.variant:
+                cells.append(better(f"{WITH}, {args.variant}", WITH))
+            print("| " + " | ".join(cells) + " |")
+        print(f"\n{dataset}: join metrics, mean over objects (overlap %, interface mean / p95 % of "
+              "the longest side, artefacts %, one watertight piece)\n")
+        print("| class | method | overlap % | interface mean % | interface p95 % | artefacts % | one watertight piece |")
+        print("|---|---|---:|---:|---:|---:|---:|")
+        for cls in classes + ["all"]:
+            keys = [k for k in by if k[0] == dataset and (cls == "all" or k[1] == cls)]
+            for m in methods[1:]:
+                got = [by[k][m] for k in keys if m in by[k] and by[k][m]["overlap"] != ""]
+                if not got:
+                    continue
+                pct = lambda f: f"{100 * statistics.mean(float(r[f]) for r in got):.2f}"
+                one = sum(r["pieces"] == "1" and r["watertight"] == "true" for r in got)
+                print(f"| {cls} | {m} | {pct('overlap')} | {pct('interface_mean')} | "
+                      f"{pct('interface_p95')} | {pct('artefact_score')} | {one} of {len(keys)} |")
+
+
+if __name__ == "__main__":
+    main()
