@@ -34,14 +34,12 @@ use crate::model::decoder::{
     DecoderConfig, LatentCodes, Latents, ShapeDecoder, ShapeDecoderConfig, SkipStyle,
 };
 use crate::model::fused::{
-    Adam, Batch, FusedDecoderPair, FusedError, FusedWorkspace, GradientScope, Objective,
+    ADAM_EPSILON, Adam, Batch, FusedDecoderPair, FusedError, FusedWorkspace, GradientScope,
+    Objective,
 };
 use crate::model::loss::{
     CODE_REGULARISER, FitLossWeights, SegmentLabels, fit_loss, scalar, training_loss, ttt_loss,
 };
-
-/// Adam's ε as training uses it (PyTorch's default).
-const ADAM_EPSILON: f32 = 1e-8;
 
 /// The network line of the reference script, rewritten for other layouts.
 const TORCH_NETWORK_LINE: &str = "f, g = Net(zc, width, 8, 4), Net(zb, width, 5, None)";

@@ -18,12 +18,10 @@ use thiserror::Error;
 use crate::model::decoder::{DecoderError, LatentCodes, ShapeDecoder, ShapeDecoderConfig};
 pub use crate::model::decoder::{Latents, Part};
 use crate::model::fused::{
-    Adam, Batch, FusedDecoderPair, FusedError, FusedWorkspace, GradientScope, Kernel, Objective,
+    ADAM_EPSILON, Adam, Batch, FusedDecoderPair, FusedError, FusedWorkspace, GradientScope, Kernel,
+    Objective,
 };
 use crate::model::loss::{FitLossWeights, fit_loss, scalar};
-
-/// Adam's ε (PyTorch's default; burn's 1e-5 would swamp the tiny gradients of the scaled loss).
-pub const ADAM_EPSILON: f32 = 1e-8;
 
 /// Why a latent fit or a test-time training stopped without a result.
 #[derive(Debug, Error, Clone, PartialEq)]

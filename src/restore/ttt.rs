@@ -25,9 +25,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::fit::{ADAM_EPSILON, Draw, Latents, ObservedSamples, OptimiseError, Part, Sides};
+use super::fit::{Draw, Latents, ObservedSamples, OptimiseError, Part, Sides};
 use crate::model::decoder::{DecoderError, LatentCodes, ShapeDecoder};
-use crate::model::fused::{Adam, Batch, FusedDecoderPair, FusedWorkspace, Kernel, Objective};
+use crate::model::fused::{
+    ADAM_EPSILON, Adam, Batch, FusedDecoderPair, FusedWorkspace, Kernel, Objective,
+};
 use crate::model::loss::{scalar, ttt_loss};
 
 /// Settings of a test-time training; the defaults are the reference's.

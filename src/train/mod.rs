@@ -49,13 +49,9 @@ use crate::data::samples::SampleSet;
 use crate::model::decoder::{DecoderError, LatentCodes, Latents, ShapeDecoder, ShapeDecoderConfig};
 use crate::model::file::{LossSummary, ModelFileError, TrainingSummary};
 use crate::model::fused::{
-    Adam, Batch, FusedDecoderPair, FusedError, FusedWorkspace, Kernel, Objective,
+    ADAM_EPSILON, Adam, Batch, FusedDecoderPair, FusedError, FusedWorkspace, Kernel, Objective,
 };
 use crate::model::loss::{SegmentLabels, code_regulariser_weight, scalar, training_loss};
-
-/// Adam's ε: PyTorch's default (burn's default is 1e-5, which would damp the small gradients of
-/// the codes).
-pub const ADAM_EPSILON: f32 = 1e-8;
 
 /// Largest norm of a training code (the reference embedding's `max_norm`).
 pub const CODE_MAX_NORM: f32 = 1.0;

@@ -3,6 +3,11 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Adam's ε for every optimiser of the project, burn's and this one, in training, latent fit and
+/// test-time training: PyTorch's default 1e-8 (burn's default 1e-5 would damp the small
+/// gradients of the codes and of the scaled losses).
+pub const ADAM_EPSILON: f32 = 1e-8;
+
 /// Adam's state for one flat group of parameters (the networks, or a table of codes).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Adam {

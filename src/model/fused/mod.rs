@@ -35,7 +35,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-pub use adam::Adam;
+pub use adam::{ADAM_EPSILON, Adam};
 pub use objective::{LossReport, Objective};
 
 use crate::model::decoder::{
