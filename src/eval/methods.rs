@@ -587,18 +587,28 @@ fn extract_members(
     let extracted = Instant::now();
     let complete = job.extract(Part::Complete, progress);
     let complete_time = extracted.elapsed();
+    // Members with the same join share one extraction (and its time).
+    let mut done: Vec<(JoinConfig, Result<Mesh, JobError>, std::time::Duration)> = Vec::new();
     members
         .iter()
         .map(|&(member, join)| {
-            let own = Instant::now();
-            let restoration = job
-                .set_join(join)
-                .and_then(|()| job.extract(Part::Restoration, progress));
+            let index = match done.iter().position(|(j, ..)| *j == join) {
+                Some(index) => index,
+                None => {
+                    let own = Instant::now();
+                    let restoration = job
+                        .set_join(join)
+                        .and_then(|()| job.extract(Part::Restoration, progress));
+                    done.push((join, restoration, own.elapsed()));
+                    done.len() - 1
+                }
+            };
+            let (_, restoration, own) = &done[index];
             let prediction = Prediction {
                 complete: complete.clone(),
-                restoration,
+                restoration: restoration.clone(),
             };
-            let seconds = (before + complete_time + own.elapsed()).as_secs_f64();
+            let seconds = (before + complete_time + *own).as_secs_f64();
             (
                 member,
                 Outcome::Predicted {
