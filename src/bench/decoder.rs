@@ -371,7 +371,7 @@ pub struct DecoderBench {
     pub peak_gflops: Option<f64>,
     /// The instruction set the peak was measured with (`avx512f`, `avx2+fma`, `portable`).
     pub peak_isa: Option<String>,
-    /// Fused kernel, training step: GFLOP/s of the dense work ([`FLOPS_PER_MAC`]).
+    /// Fused kernel, training step: GFLOP/s of the dense work ([`flops_per_mac`]).
     pub train_gflops: f64,
     /// Fused kernel, test-time-training step: GFLOP/s.
     pub ttt_gflops: f64,
@@ -381,25 +381,22 @@ pub struct DecoderBench {
     pub forward_gflops: f64,
 }
 
-/// Floating-point operations per multiply-add of one forward pass that each mode must do: the
+/// Floating-point operations per multiply-add of one forward pass that `mode` must do: the
 /// forward pass itself (2: a multiply and an add), the gradients of the activations (2 more: the
 /// latent fit stops there) and the gradients of the weights (2 more: training and test-time
 /// training). Activations, losses and optimiser steps are not counted: the figures are a lower
 /// bound of the work, as the peak is an upper bound of the machine.
-pub const FLOPS_PER_MAC: [(BenchMode, usize); 4] = [
-    (BenchMode::Train, 6),
-    (BenchMode::Ttt, 6),
-    (BenchMode::Infer, 4),
-    (BenchMode::Forward, 2),
-];
+pub fn flops_per_mac(mode: BenchMode) -> usize {
+    match mode {
+        BenchMode::Train | BenchMode::Ttt => 6,
+        BenchMode::Infer => 4,
+        BenchMode::Forward => 2,
+    }
+}
 
 /// GFLOP/s of `mode` at `points_per_s` for a network of `macs` multiply-adds per point.
 fn gflops(mode: BenchMode, points_per_s: f64, macs: usize) -> f64 {
-    let per_mac = FLOPS_PER_MAC
-        .iter()
-        .find(|(m, _)| *m == mode)
-        .map_or(0, |(_, f)| *f);
-    points_per_s * (macs * per_mac) as f64 / 1e9
+    points_per_s * (macs * flops_per_mac(mode)) as f64 / 1e9
 }
 
 impl DecoderBench {
