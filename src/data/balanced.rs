@@ -145,9 +145,10 @@ mod tests {
         let sampler = BalancedSampler::new(&set(labels)).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         for (target, bit) in TARGETS.iter().enumerate() {
+            // An odd count: the inside half gets the smaller share.
             let mut drawn = Vec::new();
-            sampler.draw(target, 200, &mut rng, &mut drawn);
-            assert_eq!(drawn.len(), 200);
+            sampler.draw(target, 201, &mut rng, &mut drawn);
+            assert_eq!(drawn.len(), 201);
             let inside = drawn
                 .iter()
                 .filter(|&&i| sampler.labels[i as usize] & bit != 0)
@@ -161,8 +162,13 @@ mod tests {
         let sampler =
             BalancedSampler::new(&set(vec![LABEL_COMPLETE | LABEL_RESTORATION; 10])).unwrap();
         let mut drawn = Vec::new();
-        sampler.draw(3, 7, &mut ChaCha8Rng::seed_from_u64(0), &mut drawn);
-        assert_eq!(drawn.len(), 7);
+        sampler.draw(3, 64, &mut ChaCha8Rng::seed_from_u64(0), &mut drawn);
+        assert_eq!(drawn.len(), 64);
+        assert!(
+            drawn
+                .iter()
+                .all(|&i| sampler.labels[i as usize] & LABEL_BREAK == 0)
+        );
         assert!(matches!(
             BalancedSampler::new(&SampleSet::default()),
             Err(SampleError::EmptySet)

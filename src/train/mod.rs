@@ -845,7 +845,7 @@ fn draw_batch(
 #[cfg(test)]
 pub(crate) mod test_support {
     use super::*;
-    use crate::data::samples::{LABEL_BREAK, LABEL_COMPLETE, LABEL_FRACTURED, LABEL_RESTORATION};
+    use crate::data::samples::{SampleSource, label_for};
     use std::sync::OnceLock;
 
     /// A sphere of `radius` at the origin broken by the plane x = `cut`: B is x < cut.
@@ -871,21 +871,9 @@ pub(crate) mod test_support {
             };
             let inside_c = glam::Vec3::from(p).length() < radius;
             let inside_b = p[0] < cut;
-            let mut label = 0;
-            if inside_c {
-                label |= LABEL_COMPLETE;
-            }
-            if inside_b {
-                label |= LABEL_BREAK;
-            }
-            if inside_c && inside_b {
-                label |= LABEL_FRACTURED;
-            }
-            if inside_c && !inside_b {
-                label |= LABEL_RESTORATION;
-            }
             set.points.push(p);
-            set.labels.push(label);
+            set.labels
+                .push(label_for(inside_c, inside_b, SampleSource::Unspecified));
         }
         set
     }
@@ -935,7 +923,6 @@ pub(crate) mod test_support {
 mod tests {
     use super::test_support::*;
     use super::*;
-    use crate::data::samples::LABEL_RESTORATION;
 
     #[test]
     fn training_reduces_the_loss_and_is_deterministic() {
@@ -976,40 +963,6 @@ mod tests {
             second.decoder.named_tensors()
         );
         assert_eq!(first.latents, second.latents);
-    }
-
-    #[test]
-    fn balanced_draws_respect_the_segments() {
-        let set = sphere_samples(0.3, 0.1, 2000, 3);
-        let sampler = BalancedSampler::new(&set).unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        for (target, bit) in TARGETS.iter().enumerate() {
-            let mut drawn = Vec::new();
-            sampler.draw(target, 101, &mut rng, &mut drawn);
-            assert_eq!(drawn.len(), 101);
-            let inside = drawn
-                .iter()
-                .filter(|&&i| set.labels[i as usize] & bit != 0)
-                .count();
-            assert_eq!(inside, 50, "target {target}");
-        }
-        // A target that is empty in a set is drawn all outside.
-        let mut no_restoration = set.clone();
-        for label in &mut no_restoration.labels {
-            if *label & LABEL_RESTORATION != 0 {
-                *label = 0;
-            }
-        }
-        let sampler = BalancedSampler::new(&no_restoration).unwrap();
-        let mut drawn = Vec::new();
-        sampler.draw(2, 64, &mut rng, &mut drawn);
-        assert_eq!(drawn.len(), 64);
-        assert!(
-            drawn
-                .iter()
-                .all(|&i| no_restoration.labels[i as usize] & LABEL_RESTORATION == 0)
-        );
-        assert!(BalancedSampler::new(&SampleSet::default()).is_err());
     }
 
     #[test]
