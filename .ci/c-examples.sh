@@ -3,7 +3,8 @@
 # pkg-config, and static; the C++ host and mesh_tool also through the CMake package), runs each
 # under valgrind memcheck (zero errors, zero definite leaks), runs the Python ctypes macro
 # natively (CPython under valgrind is all noise), and runs the macro's headless entry inside
-# FreeCAD (`freecadcmd`, where installed) with FreeCAD's own mesh checks.
+# FreeCAD (`freecadcmd`, where installed) with FreeCAD's own mesh checks, and the MeshLab script
+# through pymeshlab (from PyPI, where it can be installed) with MeshLab's own topology checks.
 #
 #   .ci/c-examples.sh [MODEL.smm]
 #
@@ -187,6 +188,21 @@ if command -v freecadcmd >/dev/null; then
   tr '\r' '\n' <"$log" | grep -E '^(ok|FAILED)|passed' | sed 's|^|  freecad: |'
 else
   echo "c-examples: freecadcmd is not installed: the FreeCAD check is skipped"
+fi
+
+step "MeshLab users: pymeshlab loads, the library restores, pymeshlab checks and saves"
+# pymeshlab comes from PyPI into a private venv (skipped with a message where it cannot be had).
+venv=$ci/venv-meshlab
+if [ -x "$venv/bin/python" ] && "$venv/bin/python" -c 'import pymeshlab' 2>/dev/null \
+  || { python3 -m venv "$venv" && "$venv/bin/pip" install -q pymeshlab numpy; } >"$ci/pymeshlab-install.log" 2>&1; then
+  # The shipped mug model at its default settings, as for FreeCAD.
+  "$venv/bin/python" examples-c/meshlab_restore.py models/mug.smm examples/mug/fractured.stl \
+    "$ci/meshlab-restoration.ply" --check >"$ci/meshlab.log" 2>&1 \
+    || { tr '\r' '\n' <"$ci/meshlab.log" | tail -n 20; exit 1; }
+  grep -E '^(ok|restoration|wrote)' "$ci/meshlab.log" | sed 's|^|  meshlab: |'
+  "$cli" chamfer "$ci/meshlab-restoration.ply" examples/mug/restoration.stl | sed 's|^|  meshlab: CD to the true piece |'
+else
+  echo "c-examples: pymeshlab could not be installed (see $ci/pymeshlab-install.log): the MeshLab check is skipped"
 fi
 
 step "done"
