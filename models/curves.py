@@ -2,6 +2,7 @@
 """Learning curves of training runs, from their logs: CSV + PNG.
 
     python3 models/curves.py OUT_PREFIX NAME=LOG [NAME=LOG ...]
+    python3 models/curves.py OUT_PREFIX --append NAME=LOG [...]   # keep OUT_PREFIX.csv's runs
 
 Reads the lines `shapemend train` prints ("epoch N: loss L (T s)" and "epoch N: validation
 ... (C c, R r; T s)"), writes OUT_PREFIX.csv (run, epoch, step, seconds, loss, validation CD(C)
@@ -35,12 +36,31 @@ def parse(path):
     return rows
 
 
+def read_csv(path):
+    """The runs of an earlier OUT_PREFIX.csv, in the form parse() gives, in file order."""
+    runs = {}
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            name, epoch = r["run"], int(r["epoch"])
+            rows, _ = runs.setdefault(name, ({}, int(r["step"]) // max(epoch, 1)))
+            row = rows.setdefault(epoch, {})
+            for key, column in [("seconds", "seconds"), ("loss", "loss"),
+                                ("val_c", "val_cd_complete_e4"), ("val_r", "val_cd_restoration_e4")]:
+                if r[column] != "":
+                    row[key] = float(r[column])
+    return [(name, rows, steps) for name, (rows, steps) in runs.items()]
+
+
 def main():
     if len(sys.argv) < 3:
         sys.exit(__doc__)
     prefix = sys.argv[1]
+    specs = sys.argv[2:]
     runs = []
-    for spec in sys.argv[2:]:
+    if specs and specs[0] == "--append":
+        specs = specs[1:]
+        runs = read_csv(prefix + ".csv")
+    for spec in specs:
         name, _, rest = spec.partition("=")
         path, _, steps = rest.partition(":")
         runs.append((name, parse(path), int(steps or 32)))
@@ -56,13 +76,15 @@ def main():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for name, rows, _ in runs:
+    colours = plt.get_cmap("tab20").colors  # more runs than the default cycle's 10 colours
+    for index, (name, rows, _) in enumerate(runs):
         points = [(r["seconds"] / 60, r["val_c"], r["val_r"]) for _, r in sorted(rows.items()) if "val_c" in r]
         if not points:
             continue
         minutes, c, rr = zip(*points)
-        axes[0].plot(minutes, c, marker="o", label=name)
-        axes[1].plot(minutes, rr, marker="o", label=name)
+        style = dict(marker="o", label=name, color=colours[index % len(colours)])
+        axes[0].plot(minutes, c, **style)
+        axes[1].plot(minutes, rr, **style)
     for ax, title in zip(axes, ["validation CD(C) ×1e-4", "validation CD(R) ×1e-4 (joined)"]):
         ax.set_title(title)
         ax.set_xlabel("minutes (1 thread)")

@@ -8,7 +8,8 @@
 # per step, Adam 1e-3 / 2e-3 halved every 40 epochs, 125 epochs (4000 steps, 33M labelled
 # points), 5 validation shapes every 25 epochs.
 # One worker thread per class and two classes at a time (results are deterministic for a given
-# thread count): about 16 min per pair of classes on the 2-core machine. Checkpoints every 10
+# thread count): about 16 min per pair of classes on the 2-core machine (67 min for the vase and
+# the table, see class_flags). Checkpoints every 10
 # epochs and logs go to target/train/; a stopped run resumes with RESUME=1.
 set -euo pipefail
 bin=${SHAPEMEND:-target/release/shapemend}
@@ -26,10 +27,19 @@ case "$kind" in
 esac
 resume=()
 [ -n "${RESUME:-}" ] && resume=(--resume)
+# Per-class departures from the recipe, chosen by measurement (models/README.md, "The recipe"):
+# the vase and the table train 4x as long (16,000 steps; 8 validation shapes every 50 epochs),
+# about 67 min each on one thread. The baselines keep the recipe.
+class_flags() {
+  case "$kind:$1" in
+    shipped:vase|shipped:table) echo --epochs 500 --lr-halving 125 --validate-every 50 --validation-shapes 8 ;;
+  esac
+}
 train_one() {
   local class=$1
   # The recipe is `shapemend train`'s defaults (TrainRecipe::SHIPPED in src/train/recipe.rs).
-  "$bin" train --class "$class" --preset "$preset" "${extra[@]}" \
+  # shellcheck disable=SC2046
+  "$bin" train --class "$class" --preset "$preset" "${extra[@]}" $(class_flags "$class") \
     --checkpoint "target/train/$prefix$class.ckpt" --checkpoint-every 10 --threads 1 "${resume[@]}" \
     --out "$out/$prefix$class.smm" > "target/train/$prefix$class.log" 2>&1
 }
