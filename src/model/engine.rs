@@ -148,35 +148,6 @@ impl Engine {
         kernel: Kernel,
         scope: GradientScope,
     ) -> Result<Self, EngineError> {
-        if kernel.runs_fused(model)? {
-            // Straight from the host values: autodiff copies would be made only to be read,
-            // and each would leave graph bookkeeping behind in burn's autodiff backend.
-            let pair = FusedDecoderPair::from_decoder(model)?;
-            for latents in codes {
-                latents.check(pair.config()).map_err(FusedError::from)?;
-            }
-            let table: Vec<f32> = codes
-                .iter()
-                .flat_map(|l| l.complete.iter().copied())
-                .chain(codes.iter().flat_map(|l| l.break_.iter().copied()))
-                .collect();
-            return Ok(Self {
-                kernel: KernelState::Fused(Box::new(FusedState {
-                    workspace: FusedWorkspace::new(0),
-                    rows: codes.len(),
-                    code_gradient: vec![0.0; table.len()],
-                    codes: table,
-                    network_optimizer: Adam::new(ADAM_EPSILON),
-                    code_optimizer: Adam::new(ADAM_EPSILON),
-                    decoder_ids: model.param_ids(),
-                    code_ids: [0, 0],
-                    plain: model.device().without_autodiff(),
-                    pair,
-                })),
-                scope,
-                code_norm_limit: None,
-            });
-        }
         let plain = model.valid();
         let train_device = plain.device().autodiff();
         let table = LatentCodes::from_rows(codes, None, &train_device);

@@ -144,13 +144,12 @@ enum State {
     Empty,
     /// Input set, nothing fitted.
     HasInput(Input),
-    /// Codes fitted; `tuned` holds the test-time trained networks and codes once that ran. (Not
-    /// the TTT engine itself: its optimizer states and workspace would live as long as the job,
-    /// and a C host's many long-lived jobs would hold that memory for nothing.)
+    /// Codes fitted; `tuned` holds the engine of the test-time training (its networks and
+    /// code row 0) once that ran, which extraction then evaluates as it is.
     Inferred {
         input: Input,
         fitted: Latents,
-        tuned: Option<Box<(ShapeDecoder, Latents)>>,
+        tuned: Option<Box<Engine>>,
     },
 }
 
@@ -438,11 +437,7 @@ impl<'m> RestoreJob<'m> {
             &mut optimiser_callback(Stage::Ttt, &self.cancel, progress),
         );
         self.timings.ttt = started.elapsed();
-        let engine = result?;
-        *tuned = Some(Box::new((
-            engine.decoder().map_err(OptimiseError::from)?,
-            engine.latents_of(0),
-        )));
+        *tuned = Some(Box::new(result?));
         Ok(())
     }
 
@@ -482,18 +477,19 @@ impl<'m> RestoreJob<'m> {
                 "the clearance must be finite".into(),
             ));
         }
-        let (decoder, latents) = match tuned {
-            Some(tuned) => (&tuned.0, &tuned.1),
-            None => (&**model, &*fitted),
+        let mut fitted_engine = None;
+        let engine: &mut Engine = match tuned {
+            Some(tuned) => tuned,
+            None => fitted_engine.insert(
+                Engine::new(
+                    model,
+                    std::slice::from_ref(fitted),
+                    options.kernel,
+                    GradientScope::LatentsOnly,
+                )
+                .map_err(OptimiseError::from)?,
+            ),
         };
-        // One engine for this extraction only, dropped with its buffers when it ends.
-        let engine = &mut Engine::new(
-            decoder,
-            std::slice::from_ref(latents),
-            options.kernel,
-            GradientScope::LatentsOnly,
-        )
-        .map_err(OptimiseError::from)?;
         let config = ExtractConfig {
             resolution: options.grid_resolution,
             ..ExtractConfig::default()
