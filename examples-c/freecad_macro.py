@@ -225,6 +225,20 @@ def text_progress(stage, step, total, loss):
     return False
 
 
+def split_settings(settings):
+    """`name=value` settings as (integer options, float options) by OPTION_KEYS and
+    FLOAT_OPTION_KEYS; an unknown name raises TypeError."""
+    int_settings, float_settings = {}, {}
+    for name, value in settings.items():
+        if name in FLOAT_OPTION_KEYS:
+            float_settings[name] = float(value)
+        elif name in OPTION_KEYS:
+            int_settings[name] = int(value)
+        else:
+            raise TypeError(f"unknown setting {name!r}")
+    return int_settings, float_settings
+
+
 def _triangles(points, facets):
     """The mesh as a list of triangles of three (x, y, z) tuples: the one form of mesh data that
     FreeCAD 0.20's `Mesh.Mesh(...)` takes safely (a `(points, facets)` tuple crashes it in
@@ -246,15 +260,7 @@ def restore_feature(source_feature, model_path, library=None, progress=None, **s
     import Mesh  # noqa: F401  (only inside FreeCAD)
 
     lib = library or load_library()
-    int_settings = {"up_axis": 2}
-    float_settings = {}
-    for name, value in settings.items():
-        if name in FLOAT_OPTION_KEYS:
-            float_settings[name] = float(value)
-        elif name in OPTION_KEYS:
-            int_settings[name] = int(value)
-        else:
-            raise TypeError(f"unknown setting {name!r}")
+    int_settings, float_settings = split_settings({"up_axis": 2, **settings})
     points, facets = source_feature.Mesh.Topology
     result_points, result_facets = restore(
         lib,

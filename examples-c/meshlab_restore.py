@@ -32,14 +32,7 @@ def restore_current_mesh(mesh_set, model_path, library=None, progress=None, **se
     ttt_alpha). Raises freecad_macro.ShapemendError on a failed restore (the set is unchanged)."""
     lib = library or freecad_macro.load_library()
     source = mesh_set.current_mesh()
-    int_settings, float_settings = {}, {}
-    for name, value in settings.items():
-        if name in freecad_macro.FLOAT_OPTION_KEYS:
-            float_settings[name] = float(value)
-        elif name in freecad_macro.OPTION_KEYS:
-            int_settings[name] = int(value)
-        else:
-            raise TypeError(f"unknown setting {name!r}")
+    int_settings, float_settings = freecad_macro.split_settings(settings)
     points, facets = freecad_macro.restore(
         lib,
         model_path,
