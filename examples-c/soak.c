@@ -1,7 +1,8 @@
 /* Soak test of the C API inside one long-lived process, as a plugin lives in its host.
  *
  *   soak MODEL.smm FRACTURED_MESH [--jobs N] [--workers T] [--reload-every K] [--iterations I]
- *        [--ttt S] [--grid G] [--samples N] [--points P] [--seed S] [--max-growth F]
+ *        [--ttt S] [--grid G] [--samples N] [--points P] [--seed S] [--max-heap-growth H]
+ *        [--max-growth F]
  *
  * T worker threads (default 4) run N jobs (default 500) on one shared model: even jobs restore the
  * mesh (a fresh mesh handle per job, from arrays), odd jobs occupancy samples of a broken sphere.
@@ -10,10 +11,14 @@
  * runs; a cancelled job is then run again to completion (it must stay usable). Options, meshes and
  * jobs are freed in varying orders, and the model is reloaded (and the old handle freed while
  * jobs still use it) every K jobs (default 100). Every status is checked against the contract of
- * docs/C_API.md. Workers pause at a barrier every 50 jobs, where the RSS between jobs is measured
- * (after malloc_trim); it fails if any status was unexpected, or if both the peak RSS and that
- * RSS between jobs after the last job exceed their values after job 50 by more than F (default
- * 0.05): a leak raises both, while either alone moves with which jobs happened to overlap.
+ * docs/C_API.md. Workers pause at a barrier every 50 jobs, where the memory held between jobs is
+ * measured. It fails if any status was unexpected, or if the live heap (bytes in allocations not
+ * yet freed, from mallinfo2) after the last job exceeds that after job 50 by more than H KiB
+ * (--max-heap-growth, default 32: 73 bytes a job over 450 jobs). The RSS is printed but not
+ * judged: what the allocator keeps resident between jobs moved by 10 MB from run to run with no
+ * byte leaked. glibc's per-thread caches count as live, so the soak runs itself with them off.
+ * Without mallinfo2 (not glibc) it falls back to the RSS: it fails if both the peak RSS and the
+ * RSS between jobs grew by more than F (--max-growth, default 0.05).
  */
 #define _GNU_SOURCE
 #include <math.h>
@@ -39,7 +44,8 @@ static struct {
     int jobs, workers, reload_every, iterations, ttt, grid, samples, points;
     uint64_t seed;
     double max_growth;
-} cfg = {NULL, 500, 4, 100, 3, 2, 17, 2000, 256, 1, 0.05};
+    long max_heap_growth_kib;
+} cfg = {NULL, 500, 4, 100, 3, 2, 17, 2000, 256, 1, 0.05, 32};
 
 static pthread_mutex_t model_lock = PTHREAD_MUTEX_INITIALIZER;
 static shapemend_model *model;
@@ -54,7 +60,7 @@ static size_t occ_count;
 static atomic_int next_job, finished_jobs, reloads;
 static atomic_int cancelled_by_callback, cancelled_by_thread, cancel_missed, reruns;
 static atomic_int extracts_ok, extracts_empty, runs_empty, unexpected, late_cancels;
-static long peak_rss_at_50 = -1, rss_at_50 = -1, rss_at_end = -1;
+static long peak_rss_at_50 = -1, rss_at_50 = -1, rss_at_end = -1, heap_at_50 = -1, heap_at_end = -1;
 
 /* Jobs per round: every worker waits at a barrier after each round, so the RSS measured there
  * (after handing freed memory back with malloc_trim) is what the library still holds between
@@ -92,6 +98,41 @@ static long status_kib(const char *field) {
 }
 
 static long peak_rss_kib(void) { return status_kib("VmHWM:"); }
+
+#if defined(__GLIBC__) && (__GLIBC__ > 2 || (__GLIBC__ == 2 && __GLIBC_MINOR__ >= 33))
+#define HAVE_MALLINFO2 1
+#endif
+
+/* KiB in live heap allocations (all arenas plus mmapped blocks), or -1 where the C library
+ * cannot say: unlike the RSS it does not move with what the allocator keeps resident. */
+static long live_heap_kib(void) {
+#ifdef HAVE_MALLINFO2
+    struct mallinfo2 info = mallinfo2();
+    return (long)((info.uordblks + info.hblkhd) / 1024);
+#else
+    return -1;
+#endif
+}
+
+/* Chunks parked in glibc's per-thread caches count as allocated, and the caches of 4 workers and
+ * the pool's threads fill over hundreds of jobs (+66 KiB in 450 jobs, +6 KiB with them off): a
+ * run that judges the heap restarts itself once with the caches off, so it counts only what the
+ * library holds. */
+static void restart_without_thread_caches(char **argv) {
+#ifdef HAVE_MALLINFO2
+    const char *tunables = getenv("GLIBC_TUNABLES");
+    if (cfg.jobs <= ROUND || (tunables && strstr(tunables, "glibc.malloc.tcache_count=0"))) return;
+    char value[512];
+    snprintf(value, sizeof value, "%s%sglibc.malloc.tcache_count=0", tunables ? tunables : "",
+             tunables && *tunables ? ":" : "");
+    setenv("GLIBC_TUNABLES", value, 1);
+    fflush(stdout);
+    execv("/proc/self/exe", argv);
+    perror("soak: restarting with the thread caches off"); /* then go on with them on */
+#else
+    (void)argv;
+#endif
+}
 
 /* Records a status outside `allowed` (a bit per status code) with the call that gave it. */
 static int expect(shapemend_status got, unsigned allowed, const char *what, int job) {
@@ -284,16 +325,18 @@ static void *worker(void *arg) {
             atomic_fetch_add(&finished_jobs, 1);
         }
         if (pthread_barrier_wait(&round_barrier) == PTHREAD_BARRIER_SERIAL_THREAD) {
-            long rss = quiescent_rss_kib();
+            long rss = quiescent_rss_kib(), heap = live_heap_kib();
             if (round == 0) {
                 rss_at_50 = rss;
                 peak_rss_at_50 = peak_rss_kib();
+                heap_at_50 = heap;
             }
             rss_at_end = rss;
+            heap_at_end = heap;
             atomic_store(&next_job, end);
             if (end % 100 == 0 || end == cfg.jobs)
-                printf("soak: %d jobs done, RSS between jobs %ld KiB, peak %ld KiB\n", end, rss,
-                       peak_rss_kib());
+                printf("soak: %d jobs done, live heap %ld KiB, RSS between jobs %ld KiB, peak %ld KiB\n",
+                       end, heap, rss, peak_rss_kib());
             fflush(stdout);
         }
         pthread_barrier_wait(&round_barrier);
@@ -377,6 +420,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(flag, "--points")) cfg.points = (int)value;
         else if (!strcmp(flag, "--seed")) cfg.seed = (uint64_t)value;
         else if (!strcmp(flag, "--max-growth")) cfg.max_growth = strtod(argv[i + 1], NULL);
+        else if (!strcmp(flag, "--max-heap-growth")) cfg.max_heap_growth_kib = value;
         else {
             fprintf(stderr, "soak: unknown flag %s\n", flag);
             return 2;
@@ -386,6 +430,7 @@ int main(int argc, char **argv) {
         fprintf(stderr, "soak: need 1..%d workers and at least one job\n", MAX_WORKERS);
         return 2;
     }
+    restart_without_thread_caches(argv);
     if (load_mesh_arrays(argv[2])) return 1;
     make_occupancy_input();
     if (shapemend_model_load(cfg.model_path, &model) != SHAPEMEND_OK) {
@@ -418,15 +463,26 @@ int main(int argc, char **argv) {
            atomic_load(&extracts_ok), atomic_load(&extracts_empty), atomic_load(&runs_empty),
            atomic_load(&unexpected));
     int failed = atomic_load(&unexpected) > 0 || atomic_load(&reruns) != cancelled;
-    if (rss_at_50 > 0 && rss_at_end > 0) {
+    if (cfg.jobs > ROUND && rss_at_50 > 0 && rss_at_end > 0) {
         double growth = (double)rss_at_end / (double)rss_at_50 - 1.0;
         double peak_growth = (double)peak_end / (double)peak_rss_at_50 - 1.0;
         printf("soak: peak RSS %ld KiB after job %d, %ld KiB after the last (%+.1f %%); RSS between "
                "jobs %ld KiB after job %d, %ld KiB after the last (%+.1f %%)\n",
                peak_rss_at_50, ROUND, peak_end, 100.0 * peak_growth, rss_at_50, ROUND, rss_at_end,
                100.0 * growth);
-        /* A leak raises both; either alone moves with which jobs happened to overlap. */
-        if (cfg.jobs > ROUND && peak_growth > cfg.max_growth && growth > cfg.max_growth) {
+        if (heap_at_50 >= 0 && heap_at_end >= 0) {
+            long heap_growth = heap_at_end - heap_at_50;
+            printf("soak: live heap between jobs %ld KiB after job %d, %ld KiB after the last (%+ld "
+                   "KiB, %.0f bytes a job; limit %ld KiB)\n",
+                   heap_at_50, ROUND, heap_at_end, heap_growth,
+                   1024.0 * (double)heap_growth / (double)(cfg.jobs - ROUND),
+                   cfg.max_heap_growth_kib);
+            if (heap_growth > cfg.max_heap_growth_kib) {
+                printf("soak: the live heap grew by more than %ld KiB\n", cfg.max_heap_growth_kib);
+                failed = 1;
+            }
+        } else if (peak_growth > cfg.max_growth && growth > cfg.max_growth) {
+            /* A leak raises both; either alone moves with which jobs happened to overlap. */
             printf("soak: the RSS grew by more than %.1f %%\n", 100.0 * cfg.max_growth);
             failed = 1;
         }
