@@ -8,18 +8,17 @@
 //! - [`data`]: procedural shape classes, fractures and labelled sample sets;
 //! - [`model`], [`train`], [`restore`]: the networks, their training and the restore pipeline;
 //! - [`ffi`]: the stable C API;
-//! - [`eval`], [`bench`], [`render`]: evaluation tables, benchmarks and pictures (the CLI's);
 //! - [`seed`]: the one way sub-seeds are derived.
+//!
+//! Evaluation tables, benchmarks and pictures belong to the `shapemend` command line tool
+//! (src/bin/shapemend/: eval, bench, render), so the C library carries none of them.
 
 #![warn(missing_docs)]
 
-pub mod bench;
 pub mod data;
-pub mod eval;
 pub mod ffi;
 pub mod geometry;
 pub mod model;
-pub mod render;
 pub mod restore;
 pub mod seed;
 pub mod train;

@@ -248,6 +248,24 @@ impl DecoderConfig {
             .sum()
     }
 
+    /// Multiply-adds of one forward pass per point: the latent part of every layer that reads
+    /// the input `[z, xyz]` is computed once per shape, not per point (see the module docs).
+    pub fn multiply_adds_per_point(&self) -> usize {
+        let dims = self.layer_dims();
+        dims.iter()
+            .enumerate()
+            .map(|(index, d)| {
+                let reads_input = index == 0 || self.skip_layer == Some(index);
+                let per_point_inputs = if reads_input && index + 1 < dims.len() {
+                    d.inputs - self.latent_dim
+                } else {
+                    d.inputs
+                };
+                per_point_inputs * d.outputs
+            })
+            .sum()
+    }
+
     /// Builds the network with PyTorch's default initialisation (weights and biases uniform in
     /// ±1/√inputs; weight-norm gains equal to the initial row norms, so w = v at the start).
     pub fn init(&self, device: &Device, rng: &mut ChaCha8Rng) -> Result<Decoder, DecoderError> {
@@ -392,6 +410,15 @@ impl ShapeDecoderConfig {
     /// Latent size of g, 0 without a break network.
     pub fn break_latent_dim(&self) -> usize {
         self.break_.as_ref().map_or(0, |config| config.latent_dim)
+    }
+
+    /// Multiply-adds per point of one forward pass of both networks.
+    pub fn multiply_adds_per_point(&self) -> usize {
+        self.complete.multiply_adds_per_point()
+            + self
+                .break_
+                .as_ref()
+                .map_or(0, DecoderConfig::multiply_adds_per_point)
     }
 
     /// Trainable parameters of both networks.

@@ -3,6 +3,7 @@
 
 pub mod decoder;
 pub mod device;
+pub mod engine;
 pub mod file;
 pub mod fused;
 pub mod loss;

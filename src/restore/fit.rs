@@ -6,22 +6,17 @@
 //! indices), and minimises the four-term loss of [`crate::model::loss::fit_loss`] with the
 //! reference weights (see [`FitLossWeights`] for the point-count quirk).
 
-use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
-use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::model::decoder::{DecoderError, LatentCodes, ShapeDecoder, ShapeDecoderConfig};
+use crate::model::decoder::{DecoderError, ShapeDecoder, ShapeDecoderConfig};
 pub use crate::model::decoder::{Latents, Part};
-use crate::model::fused::{
-    ADAM_EPSILON, Adam, Batch, FusedDecoderPair, FusedError, FusedWorkspace, GradientScope, Kernel,
-    Objective,
-};
-use crate::model::loss::{FitLossWeights, fit_loss, scalar};
+use crate::model::engine::{Engine, EngineError, Rates};
+use crate::model::fused::{FusedError, GradientScope, Kernel, Objective};
+use crate::model::loss::FitLossWeights;
 
 /// Why a latent fit or a test-time training stopped without a result.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -41,6 +36,15 @@ pub enum OptimiseError {
     /// The loss became NaN or infinite.
     #[error("the optimisation diverged at step {0}")]
     Diverged(usize),
+}
+
+impl From<EngineError> for OptimiseError {
+    fn from(error: EngineError) -> Self {
+        match error {
+            EngineError::Fused(error) => error.into(),
+            EngineError::OptimizerStates(message) => Self::InvalidConfig(message),
+        }
+    }
 }
 
 impl From<FusedError> for OptimiseError {
@@ -178,15 +182,6 @@ impl Draw {
                 .map(|&i| f32::from(u8::from(observed.fractured[i as usize]))),
         );
     }
-
-    /// The points as a `[1, count, 3]` tensor and the labels as `[1, count]`, for the burn path.
-    pub fn tensors(&self, device: &Device) -> (Tensor<3>, Tensor<2>) {
-        let count = self.indices.len();
-        (
-            Tensor::<3>::from_data(TensorData::new(self.xyz.clone(), [1, count, 3]), device),
-            Tensor::<2>::from_data(TensorData::new(self.fractured.clone(), [1, count]), device),
-        )
-    }
 }
 
 /// The starting codes of a fit: every value drawn from N(0, init_std) by `rng`, z_C first (the
@@ -240,11 +235,32 @@ pub fn fit_latents(
         inside: &inside,
         outside: &outside,
     };
-    if config.kernel.runs_fused(model)? {
-        fit_fused(model, sides, start, config, rng, progress)
-    } else {
-        fit_burn(model, sides, start, config, rng, progress)
+    let mut engine = Engine::new(
+        model,
+        std::slice::from_ref(&start),
+        config.kernel,
+        GradientScope::LatentsOnly,
+    )?;
+    let mut draw = Draw::default();
+    for iteration in 0..config.iterations {
+        draw.balanced(sides, config.points_per_iteration, &mut rng);
+        let objective = Objective::Fit {
+            fractured: &draw.fractured,
+            weights: config.weights,
+        };
+        let rates = Rates {
+            network: 0.0,
+            code: fit_learning_rate(config, iteration),
+        };
+        let report = engine.step(&[0], &draw.xyz, &objective, rates, None)?;
+        if !report.total.is_finite() {
+            return Err(OptimiseError::Diverged(iteration + 1));
+        }
+        if !progress(iteration + 1, config.iterations, report.total) {
+            return Err(OptimiseError::Cancelled);
+        }
     }
+    Ok(engine.latents_of(0))
 }
 
 /// The observed samples split by side of F.
@@ -253,94 +269,6 @@ pub(crate) struct Sides<'a> {
     pub observed: &'a ObservedSamples,
     pub inside: &'a [u32],
     pub outside: &'a [u32],
-}
-
-fn fit_burn(
-    model: &ShapeDecoder,
-    sides: Sides<'_>,
-    start: Latents,
-    config: &FitConfig,
-    mut rng: ChaCha8Rng,
-    progress: &mut dyn FnMut(usize, usize, f32) -> bool,
-) -> Result<Latents, OptimiseError> {
-    // Frozen networks on the plain device: gradients flow only into the codes.
-    let frozen = model.valid();
-    let plain = frozen.device().without_autodiff();
-    let train_device = plain.clone().autodiff();
-    let mut codes = LatentCodes::from_rows(std::slice::from_ref(&start), None, &train_device);
-    let mut optimizer = AdamConfig::new().with_epsilon(ADAM_EPSILON).init();
-    let mut draw = Draw::default();
-    for iteration in 0..config.iterations {
-        draw.balanced(sides, config.points_per_iteration, &mut rng);
-        let (xyz, fractured) = draw.tensors(&plain);
-        let (zc, zb) = codes.tensors();
-        let logits = frozen.forward(zc.clone(), zb.clone(), xyz);
-        let loss = fit_loss(&logits, fractured, zc, zb, &config.weights);
-        let value = scalar(&loss.total);
-        if !value.is_finite() {
-            return Err(OptimiseError::Diverged(iteration + 1));
-        }
-        let mut grads = loss.total.backward();
-        let code_grads = GradientsParams::from_module(&mut grads, &codes);
-        codes = optimizer.step(fit_learning_rate(config, iteration), codes, code_grads);
-        if !progress(iteration + 1, config.iterations, value) {
-            return Err(OptimiseError::Cancelled);
-        }
-    }
-    codes
-        .to_latents()
-        .pop()
-        .ok_or_else(|| OptimiseError::InvalidConfig("no codes".into()))
-}
-
-/// The same fit on the fused kernel: forward and the latent-only backward on host buffers, the
-/// codes updated by the host Adam (the update of burn's, so both paths agree to rounding).
-fn fit_fused(
-    model: &ShapeDecoder,
-    sides: Sides<'_>,
-    start: Latents,
-    config: &FitConfig,
-    mut rng: ChaCha8Rng,
-    progress: &mut dyn FnMut(usize, usize, f32) -> bool,
-) -> Result<Latents, OptimiseError> {
-    let pair = FusedDecoderPair::from_decoder(model)?;
-    let mut workspace = FusedWorkspace::new(0);
-    let complete_dim = start.complete.len();
-    let mut codes = start.concatenated();
-    let mut gradient = vec![0.0f32; codes.len()];
-    let mut optimizer = Adam::new(ADAM_EPSILON);
-    let mut draw = Draw::default();
-    for iteration in 0..config.iterations {
-        draw.balanced(sides, config.points_per_iteration, &mut rng);
-        let (complete_latents, break_latents) = codes.split_at(complete_dim);
-        let batch = Batch {
-            shapes: 1,
-            points_per_shape: draw.indices.len(),
-            xyz: &draw.xyz,
-            complete_latents,
-            break_latents,
-        };
-        let objective = Objective::Fit {
-            fractured: &draw.fractured,
-            weights: config.weights,
-        };
-        let report = pair.loss_and_gradients(
-            &mut workspace,
-            &batch,
-            &objective,
-            GradientScope::LatentsOnly,
-            None,
-        )?;
-        if !report.total.is_finite() {
-            return Err(OptimiseError::Diverged(iteration + 1));
-        }
-        workspace.gradients().concatenated_latents(&mut gradient);
-        optimizer.step(&mut codes, &gradient, fit_learning_rate(config, iteration));
-        if !progress(iteration + 1, config.iterations, report.total) {
-            return Err(OptimiseError::Cancelled);
-        }
-    }
-    Ok(Latents::from_concatenated(codes, complete_dim))
 }
 
 /// Occupancy of `part` at model-frame `points` (batched, no autodiff, dropout off); what mesh

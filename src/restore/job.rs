@@ -23,13 +23,14 @@ pub use super::options::{
     FAST_GRID_RESOLUTION, FAST_INFER_ITERATIONS, FAST_POINTS_PER_ITERATION, FAST_SAMPLE_COUNT,
     FAST_TTT_ITERATIONS, FAST_TTT_LEARNING_RATE, InvalidOptions, RestoreOptions,
 };
-use super::ttt::{DEFAULT_HOLDOUT_FRACTION, TttConfig, test_time_train};
+use super::ttt::{DEFAULT_HOLDOUT_FRACTION, TttConfig, test_time_train_engine};
 use crate::geometry::sampling::{sample_box, sample_near_surface};
 use crate::geometry::transform::MODEL_DOMAIN_HALF_EXTENT;
 use crate::geometry::winding::WindingNumber;
 use crate::geometry::{Aabb, Mesh, Occupancy, Similarity};
 use crate::model::decoder::ShapeDecoder;
-use crate::model::fused::{FusedDecoderPair, FusedWorkspace};
+use crate::model::engine::Engine;
+use crate::model::fused::GradientScope;
 
 /// Share of the mesh samples drawn uniformly in the model domain; the rest lie near the surface.
 const UNIFORM_SAMPLE_SHARE: f64 = 0.2;
@@ -143,7 +144,9 @@ enum State {
     Empty,
     /// Input set, nothing fitted.
     HasInput(Input),
-    /// Codes fitted; `tuned` holds the test-time trained networks and codes once that ran.
+    /// Codes fitted; `tuned` holds the test-time trained networks and codes once that ran. (Not
+    /// the TTT engine itself: its optimizer states and workspace would live as long as the job,
+    /// and a C host's many long-lived jobs would hold that memory for nothing.)
     Inferred {
         input: Input,
         fitted: Latents,
@@ -262,7 +265,7 @@ impl<'m> RestoreJob<'m> {
             ((self.options.sample_count as f64 * UNIFORM_SAMPLE_SHARE).round() as usize).max(1);
         let near_count = self.options.sample_count - uniform_count;
         let seed = self.options.seed;
-        let (observed, winding) = self.in_pool(|| {
+        let (observed, winding) = in_pool(self.options.threads, || {
             let domain = Aabb::new(
                 Vec3::splat(-MODEL_DOMAIN_HALF_EXTENT),
                 Vec3::splat(MODEL_DOMAIN_HALF_EXTENT),
@@ -427,7 +430,7 @@ impl<'m> RestoreJob<'m> {
             ..defaults
         };
         let started = Instant::now();
-        let result = test_time_train(
+        let result = test_time_train_engine(
             &self.model,
             fitted,
             &input.observed,
@@ -435,7 +438,11 @@ impl<'m> RestoreJob<'m> {
             &mut optimiser_callback(Stage::Ttt, &self.cancel, progress),
         );
         self.timings.ttt = started.elapsed();
-        *tuned = Some(Box::new(result?));
+        let engine = result?;
+        *tuned = Some(Box::new((
+            engine.decoder().map_err(OptimiseError::from)?,
+            engine.latents_of(0),
+        )));
         Ok(())
     }
 
@@ -452,80 +459,76 @@ impl<'m> RestoreJob<'m> {
     /// `join_fracture` is off), keeps only its largest piece (unless `keep_all_pieces`) and is
     /// offset by the clearance when that is not zero. The mesh is closed and outward-oriented.
     pub fn extract(&mut self, part: Part, progress: &mut ProgressFn<'_>) -> Result<Mesh, JobError> {
+        let Self {
+            model,
+            options,
+            state,
+            cancel,
+            timings,
+        } = self;
         let State::Inferred {
             input,
             fitted,
             tuned,
-        } = &self.state
+        } = state
         else {
             return Err(JobError::BadState("extract needs infer first"));
         };
-        if self.cancel.load(Ordering::SeqCst) {
+        if cancel.load(Ordering::SeqCst) {
             return Err(JobError::Cancelled);
         }
-        if !self.options.clearance.is_finite() {
+        if !options.clearance.is_finite() {
             return Err(JobError::InvalidInput(
                 "the clearance must be finite".into(),
             ));
         }
         let (decoder, latents) = match tuned {
             Some(tuned) => (&tuned.0, &tuned.1),
-            None => (&*self.model, fitted),
+            None => (&**model, &*fitted),
         };
+        // One engine for this extraction only, dropped with its buffers when it ends.
+        let engine = &mut Engine::new(
+            decoder,
+            std::slice::from_ref(latents),
+            options.kernel,
+            GradientScope::LatentsOnly,
+        )
+        .map_err(OptimiseError::from)?;
         let config = ExtractConfig {
-            resolution: self.options.grid_resolution,
+            resolution: options.grid_resolution,
             ..ExtractConfig::default()
         };
         let frame = input.frame;
-        let clearance = self.options.clearance;
-        let offset_resolution = self
-            .options
+        let clearance = options.clearance;
+        let offset_resolution = options
             .grid_resolution
             .clamp(MIN_OFFSET_RESOLUTION, MAX_RESOLUTION);
-        let cancel = &self.cancel;
+        let cancel = &*cancel;
         let started = Instant::now();
         let result = (|| {
             // The evaluator cannot return an error: keep the first one and hand back NaN, which
             // makes the extraction stop, then report the kept error instead.
             let model_error = std::cell::RefCell::new(None);
-            let mut fused = match self.options.kernel.runs_fused(decoder) {
-                Ok(true) => Some((
-                    FusedDecoderPair::from_decoder(decoder).map_err(OptimiseError::from)?,
-                    FusedWorkspace::new(0),
-                )),
-                Ok(false) => None,
-                Err(error) => return Err(JobError::Optimise(error.into())),
-            };
             // o_C and o_B (the part's occupancy in the first slot when `part` is not the
             // join's pair): one forward pass on the fused kernel.
             let mut network = |points: &[Vec3], part: Option<Part>| {
-                let values = match (&mut fused, part) {
-                    (Some((pair, workspace)), None) => pair
-                        .complete_and_break(workspace, latents, points)
-                        .map_err(OptimiseError::from),
-                    (Some((pair, workspace)), Some(part)) => pair
-                        .occupancy(workspace, latents, points, part)
-                        .map(|values| (values, Vec::new()))
-                        .map_err(OptimiseError::from),
-                    (None, None) => decoder
-                        .occupancy(latents, points, Part::Complete)
-                        .and_then(|c| Ok((c, decoder.occupancy(latents, points, Part::Break)?)))
-                        .map_err(OptimiseError::from),
-                    (None, Some(part)) => decoder
-                        .occupancy(latents, points, part)
-                        .map(|values| (values, Vec::new()))
-                        .map_err(OptimiseError::from),
-                };
+                let values = match part {
+                    None => engine.complete_and_break(0, points),
+                    Some(part) => engine
+                        .occupancy(0, points, part)
+                        .map(|values| (values, Vec::new())),
+                }
+                .map_err(OptimiseError::from);
                 values.unwrap_or_else(|error| {
                     model_error.borrow_mut().get_or_insert(error);
                     (vec![f32::NAN; points.len()], vec![f32::NAN; points.len()])
                 })
             };
             let join = match (&input.fractured, part) {
-                (Some(fractured), Part::Restoration) if self.options.join_fracture => {
+                (Some(fractured), Part::Restoration) if options.join_fracture => {
                     Some(FractureJoin::new(
                         Arc::clone(fractured),
-                        self.options.join,
+                        options.join,
                         &mut |points: &[Vec3]| network(points, None),
                     ))
                 }
@@ -555,9 +558,9 @@ impl<'m> RestoreJob<'m> {
                 return Err(JobError::Optimise(error));
             }
             let mut mesh = extracted?.mesh;
-            if part == Part::Restoration && !self.options.keep_all_pieces {
+            if part == Part::Restoration && !options.keep_all_pieces {
                 mesh = if join.is_some() {
-                    let seed = self.options.seed;
+                    let seed = options.seed;
                     piece_with_most_restoration(
                         &mesh,
                         &mut |points: &[Vec3]| network(points, Some(Part::Restoration)).0,
@@ -572,28 +575,30 @@ impl<'m> RestoreJob<'m> {
             }
             if part == Part::Restoration && clearance != 0.0 {
                 let distance = frame.length_to_model(clearance);
-                mesh = self.in_pool(|| offset_solid_mesh(&mesh, distance, offset_resolution))??;
+                mesh = in_pool(options.threads, || {
+                    offset_solid_mesh(&mesh, distance, offset_resolution)
+                })??;
             }
             if mesh.is_empty() {
                 return Err(JobError::EmptyResult);
             }
             Ok(frame.mesh_to_caller(&mesh))
         })();
-        self.timings.extract = started.elapsed();
+        timings.extract = started.elapsed();
         result
     }
+}
 
-    /// Runs `work` on a pool of `options.threads` workers (rayon's global pool for 0).
-    fn in_pool<T: Send>(&self, work: impl FnOnce() -> T + Send) -> Result<T, JobError> {
-        if self.options.threads == 0 {
-            return Ok(work());
-        }
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(self.options.threads)
-            .build()
-            .map_err(|e| JobError::InvalidInput(format!("threads: {e}")))?;
-        Ok(pool.install(work))
+/// Runs `work` on a pool of `threads` workers (rayon's global pool for 0).
+fn in_pool<T: Send>(threads: usize, work: impl FnOnce() -> T + Send) -> Result<T, JobError> {
+    if threads == 0 {
+        return Ok(work());
     }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| JobError::InvalidInput(format!("threads: {e}")))?;
+    Ok(pool.install(work))
 }
 
 /// Reports `progress` and says whether the job may go on: not when the cancel flag is set or

@@ -17,20 +17,15 @@
 //! [`TttConfig::patience`] checks without a new best. The result is the best state, which may be
 //! the fitted one itself: then test-time training changes nothing.
 
-use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
-use burn::tensor::{Tensor, TensorData};
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::fit::{Draw, Latents, ObservedSamples, OptimiseError, Part, Sides};
-use crate::model::decoder::{DecoderError, LatentCodes, ShapeDecoder};
-use crate::model::fused::{
-    ADAM_EPSILON, Adam, Batch, FusedDecoderPair, FusedWorkspace, Kernel, Objective,
-};
-use crate::model::loss::{scalar, ttt_loss};
+use crate::model::decoder::{DecoderError, ShapeDecoder};
+use crate::model::engine::{Engine, Rates};
+use crate::model::fused::{GradientScope, Kernel, Objective};
 
 /// Settings of a test-time training; the defaults are the reference's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -282,6 +277,19 @@ pub fn test_time_train(
     config: &TttConfig,
     progress: &mut dyn FnMut(usize, usize, f32) -> bool,
 ) -> Result<(ShapeDecoder, Latents), OptimiseError> {
+    let engine = test_time_train_engine(model, latents, observed, config, progress)?;
+    Ok((engine.decoder()?, engine.latents_of(0)))
+}
+
+/// [`test_time_train`], returning the engine that holds the result (code row 0), so that a
+/// restore extracts from the networks it trained without converting them.
+pub fn test_time_train_engine(
+    model: &ShapeDecoder,
+    latents: &Latents,
+    observed: &ObservedSamples,
+    config: &TttConfig,
+    progress: &mut dyn FnMut(usize, usize, f32) -> bool,
+) -> Result<Engine, OptimiseError> {
     if model.break_.is_none() {
         return Err(DecoderError::NoBreakNetwork(Part::Restoration).into());
     }
@@ -297,11 +305,66 @@ pub fn test_time_train(
         inside: &inside,
         outside: &outside,
     };
-    if config.kernel.runs_fused(model)? {
-        ttt_fused(model, latents, sides, config, progress)
-    } else {
-        ttt_burn(model, latents, sides, config, progress)
+    let mut engine = Engine::new(
+        model,
+        std::slice::from_ref(latents),
+        config.kernel,
+        GradientScope::All,
+    )?;
+    let points: Vec<Vec3> = observed.points.iter().map(|&p| p.into()).collect();
+    let complete = engine.occupancy(0, &points, Part::Complete)?;
+    drop(points);
+    let pseudo = label_pseudo_restoration(&complete, observed, config.complete_threshold);
+    let (train_inside, train_outside, held_out) = HeldOut::split(sides, &pseudo, config);
+    let sides = Sides {
+        observed,
+        inside: &train_inside,
+        outside: &train_outside,
+    };
+    let held_loss = |engine: &mut Engine| -> Result<f32, OptimiseError> {
+        let Some(held) = &held_out else {
+            return Ok(f32::NAN);
+        };
+        let fractured = engine.occupancy(0, &held.points, Part::Fractured)?;
+        let restoration = engine.occupancy(0, &held.points, Part::Restoration)?;
+        Ok(held.loss(&fractured, &restoration))
+    };
+    let mut plateau = Plateau::new(held_loss(&mut engine)?, config.patience);
+    // The fitted state itself is the fallback: without a better check TTT changes nothing.
+    let mut best = held_out.is_some().then(|| engine.snapshot());
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut draw = Draw::default();
+    for step in 0..config.steps {
+        draw_step(sides, &mut draw, config, &mut rng, &pseudo);
+        let objective = Objective::Ttt {
+            fractured: &draw.fractured,
+            pseudo_restoration: &draw.pseudo_restoration,
+            alpha: config.alpha,
+        };
+        let lr = config.learning_rate(step);
+        let rates = Rates {
+            network: lr,
+            code: lr,
+        };
+        let report = engine.step(&[0], &draw.xyz, &objective, rates, Some(&mut rng))?;
+        if !report.total.is_finite() {
+            return Err(OptimiseError::Diverged(step + 1));
+        }
+        if !progress(step + 1, config.steps, report.total) {
+            return Err(OptimiseError::Cancelled);
+        }
+        if held_out.is_some() && is_check_step(config, step) {
+            if plateau.improved(held_loss(&mut engine)?) {
+                best = Some(engine.snapshot());
+            } else if plateau.exhausted() {
+                break;
+            }
+        }
     }
+    if let Some(best) = best {
+        engine.restore(best);
+    }
+    Ok(engine)
 }
 
 /// Draws a TTT step's points and fills their R̂ labels from `pseudo`.
@@ -319,182 +382,6 @@ fn draw_step(
             .iter()
             .map(|&i| f32::from(u8::from(pseudo[i as usize]))),
     );
-}
-
-fn ttt_burn(
-    model: &ShapeDecoder,
-    latents: &Latents,
-    sides: Sides<'_>,
-    config: &TttConfig,
-    progress: &mut dyn FnMut(usize, usize, f32) -> bool,
-) -> Result<(ShapeDecoder, Latents), OptimiseError> {
-    let pseudo = pseudo_restoration(model, latents, sides.observed, config.complete_threshold)?;
-    let (train_inside, train_outside, held_out) = HeldOut::split(sides, &pseudo, config);
-    let sides = Sides {
-        observed: sides.observed,
-        inside: &train_inside,
-        outside: &train_outside,
-    };
-    let held_loss = |decoder: &ShapeDecoder, latents: &Latents| -> Result<f32, OptimiseError> {
-        let Some(held) = &held_out else {
-            return Ok(f32::NAN);
-        };
-        let fractured = decoder.occupancy(latents, &held.points, Part::Fractured)?;
-        let restoration = decoder.occupancy(latents, &held.points, Part::Restoration)?;
-        Ok(held.loss(&fractured, &restoration))
-    };
-    let mut plateau = Plateau::new(held_loss(model, latents)?, config.patience);
-    let mut best: Option<(ShapeDecoder, Latents)> = None;
-    let plain = model.device().without_autodiff();
-    let train_device = plain.clone().autodiff();
-    // `valid` then `train` gives trainable copies of the weights on the autodiff device; the
-    // caller's tensors are immutable, so its model is untouched by the updates below.
-    let mut decoder = model.valid().train();
-    let mut codes = LatentCodes::from_rows(std::slice::from_ref(latents), None, &train_device);
-    let mut network_optimizer = AdamConfig::new().with_epsilon(ADAM_EPSILON).init();
-    let mut code_optimizer = AdamConfig::new().with_epsilon(ADAM_EPSILON).init();
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let mut draw = Draw::default();
-    for step in 0..config.steps {
-        draw_step(sides, &mut draw, config, &mut rng, &pseudo);
-        let (xyz, fractured) = draw.tensors(&plain);
-        let pseudo_labels = Tensor::<2>::from_data(
-            TensorData::new(draw.pseudo_restoration.clone(), [1, draw.indices.len()]),
-            &plain,
-        );
-        let (zc, zb) = codes.tensors();
-        let logits = decoder.forward_train(zc, zb, xyz, &mut rng);
-        let loss = ttt_loss(&logits, fractured, pseudo_labels, config.alpha)
-            .ok_or(DecoderError::NoBreakNetwork(Part::Restoration))?;
-        let value = scalar(&loss.total);
-        if !value.is_finite() {
-            return Err(OptimiseError::Diverged(step + 1));
-        }
-        let mut grads = loss.total.backward();
-        let network_grads = GradientsParams::from_module(&mut grads, &decoder);
-        let code_grads = GradientsParams::from_module(&mut grads, &codes);
-        let lr = config.learning_rate(step);
-        decoder = network_optimizer.step(lr, decoder, network_grads);
-        codes = code_optimizer.step(lr, codes, code_grads);
-        if !progress(step + 1, config.steps, value) {
-            return Err(OptimiseError::Cancelled);
-        }
-        if held_out.is_some() && is_check_step(config, step) {
-            let state = (decoder.valid(), last_code(&codes)?);
-            if plateau.improved(held_loss(&state.0, &state.1)?) {
-                best = Some(state);
-            } else if plateau.exhausted() {
-                break;
-            }
-        }
-    }
-    if held_out.is_some() {
-        return Ok(best.unwrap_or_else(|| (model.clone(), latents.clone())));
-    }
-    Ok((decoder.valid(), last_code(&codes)?))
-}
-
-/// The one row of a job's code table.
-fn last_code(codes: &LatentCodes) -> Result<Latents, OptimiseError> {
-    codes
-        .to_latents()
-        .pop()
-        .ok_or_else(|| OptimiseError::InvalidConfig("no codes".into()))
-}
-
-/// The same training on the fused kernel: a private [`FusedDecoderPair`] with host Adam states
-/// (the update of burn's), dropout masks drawn from the same generator as the burn path's.
-fn ttt_fused(
-    model: &ShapeDecoder,
-    latents: &Latents,
-    sides: Sides<'_>,
-    config: &TttConfig,
-    progress: &mut dyn FnMut(usize, usize, f32) -> bool,
-) -> Result<(ShapeDecoder, Latents), OptimiseError> {
-    let mut pair = FusedDecoderPair::from_decoder(model)?;
-    let mut workspace = FusedWorkspace::new(0);
-    let points: Vec<Vec3> = sides.observed.points.iter().map(|&p| p.into()).collect();
-    let complete = pair.occupancy(&mut workspace, latents, &points, Part::Complete)?;
-    drop(points);
-    let pseudo = label_pseudo_restoration(&complete, sides.observed, config.complete_threshold);
-    let (train_inside, train_outside, held_out) = HeldOut::split(sides, &pseudo, config);
-    let sides = Sides {
-        observed: sides.observed,
-        inside: &train_inside,
-        outside: &train_outside,
-    };
-    let held_loss = |pair: &FusedDecoderPair,
-                     workspace: &mut FusedWorkspace,
-                     latents: &Latents|
-     -> Result<f32, OptimiseError> {
-        let Some(held) = &held_out else {
-            return Ok(f32::NAN);
-        };
-        let fractured = pair.occupancy(workspace, latents, &held.points, Part::Fractured)?;
-        let restoration = pair.occupancy(workspace, latents, &held.points, Part::Restoration)?;
-        Ok(held.loss(&fractured, &restoration))
-    };
-    let mut plateau = Plateau::new(held_loss(&pair, &mut workspace, latents)?, config.patience);
-    let mut best: Option<(FusedDecoderPair, Vec<f32>)> = None;
-    let complete_dim = latents.complete.len();
-    let mut codes = latents.concatenated();
-    let mut code_gradient = vec![0.0f32; codes.len()];
-    let mut network_optimizer = Adam::new(ADAM_EPSILON);
-    let mut code_optimizer = Adam::new(ADAM_EPSILON);
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let mut draw = Draw::default();
-    for step in 0..config.steps {
-        draw_step(sides, &mut draw, config, &mut rng, &pseudo);
-        let (complete_latents, break_latents) = codes.split_at(complete_dim);
-        let batch = Batch {
-            shapes: 1,
-            points_per_shape: draw.indices.len(),
-            xyz: &draw.xyz,
-            complete_latents,
-            break_latents,
-        };
-        let objective = Objective::Ttt {
-            fractured: &draw.fractured,
-            pseudo_restoration: &draw.pseudo_restoration,
-            alpha: config.alpha,
-        };
-        let lr = config.learning_rate(step);
-        let report = pair.train_step(
-            &mut workspace,
-            &batch,
-            &objective,
-            Some(&mut rng),
-            &mut network_optimizer,
-            lr,
-        )?;
-        if !report.total.is_finite() {
-            return Err(OptimiseError::Diverged(step + 1));
-        }
-        workspace
-            .gradients()
-            .concatenated_latents(&mut code_gradient);
-        code_optimizer.step(&mut codes, &code_gradient, lr);
-        if !progress(step + 1, config.steps, report.total) {
-            return Err(OptimiseError::Cancelled);
-        }
-        if held_out.is_some() && is_check_step(config, step) {
-            let current = Latents::from_concatenated(codes.clone(), complete_dim);
-            if plateau.improved(held_loss(&pair, &mut workspace, &current)?) {
-                best = Some((pair.clone(), codes.clone()));
-            } else if plateau.exhausted() {
-                break;
-            }
-        }
-    }
-    if held_out.is_some() {
-        let Some((best_pair, best_codes)) = best else {
-            return Ok((model.clone(), latents.clone()));
-        };
-        pair = best_pair;
-        codes = best_codes;
-    }
-    let decoder = pair.to_decoder(&model.device(), None)?;
-    Ok((decoder, Latents::from_concatenated(codes, complete_dim)))
 }
 
 #[cfg(test)]

@@ -5,12 +5,12 @@
 
 use std::path::Path;
 
-use burn::optim::ModuleOptimizer;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
-use super::{Best, Engine, OptimizerKind, TrainConfig, TrainError, TrainState};
+use super::{Best, TrainConfig, TrainError, TrainState, training_engine};
 use crate::model::decoder::{LatentCodes, Latents, NamedTensor, ShapeDecoder, ShapeDecoderConfig};
+use crate::model::engine::{OptimizerKind, OptimizerStates};
 use crate::model::file::{
     LossSummary, ModelFileError, Reader, checked_body, read_tensor_table, write_tensor_table,
 };
@@ -55,31 +55,8 @@ pub struct Checkpoint {
 
 impl Checkpoint {
     pub(super) fn from_state(state: &TrainState, config: &TrainConfig) -> Result<Self, TrainError> {
-        let record = |optimizer: &ModuleOptimizer| -> Result<Vec<u8>, TrainError> {
-            optimizer
-                .into_bytes()
-                .map(|bytes| bytes.to_vec())
-                .map_err(|e| TrainError::Checkpoint(ModelFileError::Format(format!("{e:?}"))))
-        };
-        let (decoder, decoder_ids, code_ids, optimizer, network_optimizer, code_optimizer) =
-            match &state.engine {
-                Engine::Burn(engine) => (
-                    engine.decoder.named_tensors(),
-                    engine.decoder.param_ids(),
-                    engine.codes.param_ids(),
-                    OptimizerKind::Burn,
-                    record(&engine.network_optimizer)?,
-                    record(&engine.code_optimizer)?,
-                ),
-                Engine::Fused(engine) => (
-                    engine.pair.named_tensors(),
-                    engine.decoder_ids.clone(),
-                    engine.code_ids,
-                    OptimizerKind::Fused,
-                    engine.network_optimizer.to_bytes(),
-                    engine.code_optimizer.to_bytes(),
-                ),
-            };
+        let (decoder, decoder_ids, code_ids) = state.engine.parameters();
+        let optimizers = state.engine.optimizer_states()?;
         let codes = state.engine.latents();
         Ok(Self {
             header: CheckpointHeader {
@@ -92,13 +69,13 @@ impl Checkpoint {
                 best_score: state.best.as_ref().map(|b| b.score),
                 best_epoch: state.best.as_ref().map_or(0, |b| b.epoch),
                 last_losses: state.last_losses,
-                optimizer,
+                optimizer: optimizers.kind,
             },
             decoder,
             codes,
             best: state.best.as_ref().map(|b| b.decoder.named_tensors()),
-            network_optimizer,
-            code_optimizer,
+            network_optimizer: optimizers.network,
+            code_optimizer: optimizers.code,
         })
     }
 
@@ -232,15 +209,15 @@ impl Checkpoint {
             None => None,
         };
         Ok(TrainState {
-            engine: Engine::new(
+            engine: training_engine(
                 decoder,
                 codes,
                 config.kernel,
-                Some((
-                    header.optimizer,
-                    self.network_optimizer,
-                    self.code_optimizer,
-                )),
+                Some(OptimizerStates {
+                    kind: header.optimizer,
+                    network: self.network_optimizer,
+                    code: self.code_optimizer,
+                }),
             )?,
             epochs_done: header.epochs_done,
             best,

@@ -27,9 +27,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use burn::tensor::Device;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -47,11 +45,10 @@ pub use validation::{VALIDATION_FAILURE_CD, validation_options, validation_score
 use crate::data::balanced::{BalancedSampler, TARGETS};
 use crate::data::samples::SampleSet;
 use crate::model::decoder::{DecoderError, LatentCodes, Latents, ShapeDecoder, ShapeDecoderConfig};
+use crate::model::engine::{Engine, EngineError, OptimizerStates, Rates};
 use crate::model::file::{LossSummary, ModelFileError, TrainingSummary};
-use crate::model::fused::{
-    ADAM_EPSILON, Adam, Batch, FusedDecoderPair, FusedError, FusedWorkspace, Kernel, Objective,
-};
-use crate::model::loss::{SegmentLabels, code_regulariser_weight, scalar, training_loss};
+use crate::model::fused::{FusedError, GradientScope, Kernel, Objective};
+use crate::model::loss::code_regulariser_weight;
 
 /// Largest norm of a training code (the reference embedding's `max_norm`).
 pub const CODE_MAX_NORM: f32 = 1.0;
@@ -262,10 +259,6 @@ fn with_threads<T: Send>(
         .install(body)
 }
 
-fn adam() -> ModuleOptimizer {
-    AdamConfig::new().with_epsilon(ADAM_EPSILON).init()
-}
-
 /// Everything a run carries from step to step (and into a checkpoint).
 struct TrainState {
     engine: Engine,
@@ -281,323 +274,30 @@ struct Best {
     decoder: ShapeDecoder,
 }
 
-/// The networks, codes and optimizers of a run, on the kernel that steps them.
-enum Engine {
-    Burn(Box<BurnEngine>),
-    Fused(Box<FusedEngine>),
+impl From<EngineError> for TrainError {
+    fn from(error: EngineError) -> Self {
+        match error {
+            EngineError::Fused(FusedError::Decoder(error)) => TrainError::Model(error),
+            EngineError::Fused(other) => TrainError::InvalidConfig(other.to_string()),
+            EngineError::OptimizerStates(message) => {
+                TrainError::Checkpoint(ModelFileError::Incompatible(message))
+            }
+        }
+    }
 }
 
-/// burn's autodiff path: the networks and code tables on the autodiff device.
-struct BurnEngine {
+/// The engine of a run: trainable networks and the code table, codes held to norm ≤
+/// [`CODE_MAX_NORM`].
+fn training_engine(
     decoder: ShapeDecoder,
     codes: LatentCodes,
-    network_optimizer: ModuleOptimizer,
-    code_optimizer: ModuleOptimizer,
-}
-
-/// The fused kernel: flat host networks and code tables, host Adam states (the update of
-/// burn's, step for step).
-struct FusedEngine {
-    pair: FusedDecoderPair,
-    workspace: FusedWorkspace,
-    rows: usize,
-    /// Both code tables, z_C rows (`rows × zc`) then z_B rows, as one Adam group.
-    codes: Vec<f32>,
-    code_gradient: Vec<f32>,
-    network_optimizer: Adam,
-    code_optimizer: Adam,
-    /// The burn parameter ids of the run's networks and tables, kept for checkpoints.
-    decoder_ids: Vec<u64>,
-    code_ids: [u64; 2],
-    plain: Device,
-}
-
-/// Which kernel's optimizer states a checkpoint holds.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-enum OptimizerKind {
-    /// burn's burnpack records keyed by the parameter ids.
-    #[default]
-    Burn,
-    /// [`Adam::to_bytes`] of the networks and of both code tables.
-    Fused,
-}
-
-/// What one step reports: total, C, B, F, R and the weighted code term.
-type StepTerms = [f32; 6];
-
-impl Engine {
-    /// The engine for `decoder` and `codes` (autodiff device) under `kernel`; `optimizers`
-    /// are a checkpoint's records, `None` for fresh ones.
-    fn new(
-        decoder: ShapeDecoder,
-        codes: LatentCodes,
-        kernel: Kernel,
-        optimizers: Option<(OptimizerKind, Vec<u8>, Vec<u8>)>,
-    ) -> Result<Self, TrainError> {
-        let fused = kernel.runs_fused(&decoder).map_err(fused_error)?;
-        let checkpoint_error = |m: String| TrainError::Checkpoint(ModelFileError::Incompatible(m));
-        match (fused, optimizers) {
-            (false, None) => Ok(Self::Burn(Box::new(BurnEngine {
-                decoder,
-                codes,
-                network_optimizer: adam(),
-                code_optimizer: adam(),
-            }))),
-            (false, Some((OptimizerKind::Burn, network, code))) => {
-                let load = |bytes: Vec<u8>| {
-                    adam()
-                        .from_bytes(Bytes::from_bytes_vec(bytes))
-                        .map_err(|e| {
-                            TrainError::Checkpoint(ModelFileError::Format(format!("{e:?}")))
-                        })
-                };
-                Ok(Self::Burn(Box::new(BurnEngine {
-                    decoder,
-                    codes,
-                    network_optimizer: load(network)?,
-                    code_optimizer: load(code)?,
-                })))
-            }
-            (true, optimizers) => {
-                let pair = FusedDecoderPair::from_decoder(&decoder).map_err(fused_error)?;
-                let rows = codes.rows();
-                let latents = codes.to_latents();
-                let codes_flat: Vec<f32> = latents
-                    .iter()
-                    .flat_map(|l| l.complete.iter().copied())
-                    .chain(latents.iter().flat_map(|l| l.break_.iter().copied()))
-                    .collect();
-                let (network_optimizer, code_optimizer) = match optimizers {
-                    None => (Adam::new(ADAM_EPSILON), Adam::new(ADAM_EPSILON)),
-                    Some((OptimizerKind::Fused, network, code)) => (
-                        Adam::from_bytes(&network, pair.parameter_count())
-                            .map_err(checkpoint_error)?,
-                        Adam::from_bytes(&code, codes_flat.len()).map_err(checkpoint_error)?,
-                    ),
-                    Some((OptimizerKind::Burn, ..)) => {
-                        return Err(checkpoint_error(
-                            "the checkpoint holds burn optimizer states: resume with the burn \
-                             kernel (--kernel burn)"
-                                .into(),
-                        ));
-                    }
-                };
-                Ok(Self::Fused(Box::new(FusedEngine {
-                    workspace: FusedWorkspace::new(0),
-                    rows,
-                    code_gradient: vec![0.0; codes_flat.len()],
-                    codes: codes_flat,
-                    network_optimizer,
-                    code_optimizer,
-                    decoder_ids: decoder.param_ids(),
-                    code_ids: codes.param_ids(),
-                    plain: decoder.device().without_autodiff(),
-                    pair,
-                })))
-            }
-            (false, Some((OptimizerKind::Fused, ..))) => Err(checkpoint_error(
-                "the checkpoint holds fused-kernel optimizer states: resume on the CPU with the \
-                 fused kernel (--kernel auto)"
-                    .into(),
-            )),
-        }
-    }
-
-    fn config(&self) -> ShapeDecoderConfig {
-        match self {
-            Self::Burn(engine) => engine.decoder.config(),
-            Self::Fused(engine) => engine.pair.config().clone(),
-        }
-    }
-
-    /// One step on the shapes `batch` with their drawn points.
-    fn step(
-        &mut self,
-        batch: &[usize],
-        drawn: DrawnBatch,
-        segment: usize,
-        rates: [f64; 2],
-        code_weight: f32,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<StepTerms, TrainError> {
-        match self {
-            Self::Burn(engine) => engine.step(batch, drawn, segment, rates, code_weight, rng),
-            Self::Fused(engine) => engine.step(batch, drawn, segment, rates, code_weight, rng),
-        }
-    }
-
-    /// The current networks on the plain device, dropout off.
-    fn snapshot(&self) -> Result<ShapeDecoder, TrainError> {
-        match self {
-            Self::Burn(engine) => Ok(engine.decoder.valid()),
-            Self::Fused(engine) => engine
-                .pair
-                .to_decoder(&engine.plain, None)
-                .map_err(fused_error),
-        }
-    }
-
-    /// The codes of every training shape.
-    fn latents(&self) -> Vec<Latents> {
-        match self {
-            Self::Burn(engine) => engine.codes.to_latents(),
-            Self::Fused(engine) => {
-                let config = engine.pair.config();
-                let (zc, zb) = (config.complete.latent_dim, config.break_latent_dim());
-                let (complete, break_) = engine.codes.split_at(engine.rows * zc);
-                (0..engine.rows)
-                    .map(|row| Latents {
-                        complete: complete[row * zc..(row + 1) * zc].to_vec(),
-                        break_: break_[row * zb..(row + 1) * zb].to_vec(),
-                    })
-                    .collect()
-            }
-        }
-    }
-}
-
-fn fused_error(error: FusedError) -> TrainError {
-    match error {
-        FusedError::Decoder(error) => TrainError::Model(error),
-        other => TrainError::InvalidConfig(other.to_string()),
-    }
-}
-
-impl BurnEngine {
-    fn step(
-        &mut self,
-        batch: &[usize],
-        drawn: DrawnBatch,
-        segment: usize,
-        [network_lr, code_lr]: [f64; 2],
-        code_weight: f32,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<StepTerms, TrainError> {
-        let plain = self.decoder.device().without_autodiff();
-        let points = drawn.xyz.len() / 3 / batch.len();
-        let xyz =
-            Tensor::<3>::from_data(TensorData::new(drawn.xyz, [batch.len(), points, 3]), &plain);
-        let labels = drawn.labels.into_tensors(batch.len(), segment, &plain);
-        let (zc, zb) = self.codes.select(batch);
-        let logits = self.decoder.forward_train(zc.clone(), zb.clone(), xyz, rng);
-        let loss = training_loss(&logits, &labels, zc, zb, code_weight);
-        let terms = [
-            scalar(&loss.total),
-            scalar(&loss.complete),
-            scalar(&loss.break_),
-            scalar(&loss.fractured),
-            scalar(&loss.restoration),
-            scalar(&loss.code),
-        ];
-        if !terms[0].is_finite() {
-            return Ok(terms);
-        }
-        let mut grads = loss.total.backward();
-        let network_grads = GradientsParams::from_module(&mut grads, &self.decoder);
-        let code_grads = GradientsParams::from_module(&mut grads, &self.codes);
-        // The optimizers take the modules by value: swap them out for the update.
-        let decoder = self.decoder.clone();
-        self.decoder = self
-            .network_optimizer
-            .step(network_lr, decoder, network_grads);
-        let codes = self.codes.clone();
-        self.codes = self
-            .code_optimizer
-            .step(code_lr, codes, code_grads)
-            .clamp_norms(CODE_MAX_NORM);
-        Ok(terms)
-    }
-}
-
-impl FusedEngine {
-    fn step(
-        &mut self,
-        batch: &[usize],
-        drawn: DrawnBatch,
-        segment: usize,
-        [network_lr, code_lr]: [f64; 2],
-        code_weight: f32,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<StepTerms, TrainError> {
-        let config = self.pair.config();
-        let (zc, zb) = (config.complete.latent_dim, config.break_latent_dim());
-        let break_offset = self.rows * zc;
-        let mut complete_latents = Vec::with_capacity(batch.len() * zc);
-        let mut break_latents = Vec::with_capacity(batch.len() * zb);
-        for &row in batch {
-            complete_latents.extend_from_slice(&self.codes[row * zc..(row + 1) * zc]);
-            let start = break_offset + row * zb;
-            break_latents.extend_from_slice(&self.codes[start..start + zb]);
-        }
-        let [complete, fractured, restoration, break_] = &drawn.labels.targets;
-        let objective = Objective::Train {
-            segment,
-            complete,
-            fractured,
-            restoration,
-            break_,
-            code_weight,
-        };
-        let points = drawn.xyz.len() / 3 / batch.len();
-        let fused_batch = Batch {
-            shapes: batch.len(),
-            points_per_shape: points,
-            xyz: &drawn.xyz,
-            complete_latents: &complete_latents,
-            break_latents: &break_latents,
-        };
-        let report = self
-            .pair
-            .train_step(
-                &mut self.workspace,
-                &fused_batch,
-                &objective,
-                Some(rng),
-                &mut self.network_optimizer,
-                network_lr,
-            )
-            .map_err(fused_error)?;
-        let terms = [
-            report.total,
-            report.complete,
-            report.break_,
-            report.fractured,
-            report.restoration,
-            report.code,
-        ];
-        if !report.total.is_finite() {
-            return Ok(terms);
-        }
-        // Rows outside the batch get a zero gradient, as burn's embedding backward gives them.
-        let grads = self.workspace.gradients();
-        self.code_gradient.fill(0.0);
-        for (k, &row) in batch.iter().enumerate() {
-            self.code_gradient[row * zc..(row + 1) * zc]
-                .copy_from_slice(&grads.complete_latents[k * zc..(k + 1) * zc]);
-            let start = break_offset + row * zb;
-            self.code_gradient[start..start + zb]
-                .copy_from_slice(&grads.break_latents[k * zb..(k + 1) * zb]);
-        }
-        self.code_optimizer
-            .step(&mut self.codes, &self.code_gradient, code_lr);
-        let (complete_rows, break_rows) = self.codes.split_at_mut(break_offset);
-        clamp_row_norms(complete_rows, zc, CODE_MAX_NORM);
-        clamp_row_norms(break_rows, zb, CODE_MAX_NORM);
-        Ok(terms)
-    }
-}
-
-/// [`LatentCodes::clamp_norms`] on a host table of rows of `dim` values.
-fn clamp_row_norms(table: &mut [f32], dim: usize, max_norm: f32) {
-    if dim == 0 {
-        return;
-    }
-    for row in table.chunks_exact_mut(dim) {
-        let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt();
-        let scale = max_norm / norm.max(max_norm);
-        row.iter_mut().for_each(|v| *v *= scale);
-    }
+    kernel: Kernel,
+    optimizers: Option<OptimizerStates>,
+) -> Result<Engine, TrainError> {
+    Ok(
+        Engine::from_parts(decoder, codes, kernel, GradientScope::All, optimizers)?
+            .with_code_norm_limit(CODE_MAX_NORM),
+    )
 }
 
 impl TrainState {
@@ -632,7 +332,7 @@ impl TrainState {
         )
         .clamp_norms(CODE_MAX_NORM);
         Ok(Self {
-            engine: Engine::new(decoder, codes, config.kernel, None)?,
+            engine: training_engine(decoder, codes, config.kernel, None)?,
             epochs_done: 0,
             best: None,
             last_losses: LossSummary::default(),
@@ -670,7 +370,10 @@ fn run(
         let mut order: Vec<usize> = (0..shapes.len()).collect();
         shuffle(&mut order, &mut rng);
         let lr = config.lr_factor(epoch);
-        let rates = [config.network_lr * lr, config.code_lr * lr];
+        let rates = Rates {
+            network: config.network_lr * lr,
+            code: config.code_lr * lr,
+        };
         let code_weight = code_regulariser_weight(epoch);
         let mut sums = [0.0f64; 6];
         let mut steps = 0usize;
@@ -680,9 +383,26 @@ fn run(
                 break 'epochs;
             }
             let drawn = draw_batch(samplers, batch, segment, with_break, &mut rng);
-            let terms = state
+            let [complete, fractured, restoration, break_] = &drawn.targets;
+            let objective = Objective::Train {
+                segment,
+                complete,
+                fractured,
+                restoration,
+                break_,
+                code_weight,
+            };
+            let report = state
                 .engine
-                .step(batch, drawn, segment, rates, code_weight, &mut rng)?;
+                .step(batch, &drawn.xyz, &objective, rates, Some(&mut rng))?;
+            let terms = [
+                report.total,
+                report.complete,
+                report.break_,
+                report.fractured,
+                report.restoration,
+                report.code,
+            ];
             if !terms[0].is_finite() {
                 return Err(TrainError::Diverged {
                     epoch,
@@ -717,7 +437,7 @@ fn run(
         let validation_due = config.validate_every > 0
             && (epoch % config.validate_every == 0 || epoch == config.epochs);
         if validation_due && let Some(validate) = hooks.validate.as_mut() {
-            let snapshot = state.engine.snapshot()?;
+            let snapshot = state.engine.decoder()?;
             let score = validate(&snapshot, epoch);
             let better = state.best.as_ref().is_none_or(|best| score < best.score);
             if score.is_finite() && better {
@@ -739,7 +459,7 @@ fn run(
     let latents = state.engine.latents();
     let (decoder, kept_epoch, validation_cd) = match state.best {
         Some(best) => (best.decoder, best.epoch, Some(best.score)),
-        None => (state.engine.snapshot()?, state.epochs_done, None),
+        None => (state.engine.decoder()?, state.epochs_done, None),
     };
     Ok(TrainOutcome {
         decoder,
@@ -781,31 +501,11 @@ fn index_shapes(shapes: &[SampleSet]) -> Result<Vec<BalancedSampler>, TrainError
         .collect()
 }
 
+/// A step's points (`[S, 4·segment, 3]`) and per-target labels (`[S, segment]` each, C, F,
+/// R, B; only C without a break network).
 struct DrawnBatch {
     xyz: Vec<f32>,
-    labels: HostLabels,
-}
-
-/// Per-target labels of the drawn segments, `[S, segment]` row-major each.
-struct HostLabels {
     targets: [Vec<f32>; 4],
-    with_break: bool,
-}
-
-impl HostLabels {
-    fn into_tensors(self, shapes: usize, segment: usize, device: &Device) -> SegmentLabels {
-        let [c, f, r, b] = self.targets;
-        let tensor =
-            |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [shapes, segment]), device);
-        let optional = |v: Vec<f32>| self.with_break.then(|| tensor(v));
-        SegmentLabels {
-            segment,
-            complete: tensor(c),
-            fractured: optional(f),
-            restoration: optional(r),
-            break_: optional(b),
-        }
-    }
 }
 
 fn draw_batch(
@@ -831,25 +531,19 @@ fn draw_batch(
             }
         }
     }
-    DrawnBatch {
-        xyz,
-        labels: HostLabels {
-            targets,
-            with_break,
-        },
-    }
+    DrawnBatch { xyz, targets }
 }
 
-/// Synthetic training data and a small trained model shared by the tests of `train` and
-/// `restore`.
-#[cfg(test)]
-pub(crate) mod test_support {
+/// Synthetic training data and a small trained model shared by the tests of the library and of
+/// the command line tool (broken spheres; not part of the supported API).
+#[doc(hidden)]
+pub mod test_support {
     use super::*;
     use crate::data::samples::{SampleSource, label_for};
     use std::sync::OnceLock;
 
     /// A sphere of `radius` at the origin broken by the plane x = `cut`: B is x < cut.
-    pub(crate) fn sphere_samples(radius: f32, cut: f32, count: usize, seed: u64) -> SampleSet {
+    pub fn sphere_samples(radius: f32, cut: f32, count: usize, seed: u64) -> SampleSet {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut set = SampleSet::default();
         for i in 0..count {
@@ -879,7 +573,7 @@ pub(crate) mod test_support {
     }
 
     /// Four broken spheres of different radii and cuts.
-    pub(crate) fn sphere_shapes() -> Vec<SampleSet> {
+    pub fn sphere_shapes() -> Vec<SampleSet> {
         [(0.2, 0.05), (0.3, 0.1), (0.4, 0.0), (0.35, 0.15)]
             .iter()
             .enumerate()
@@ -888,7 +582,7 @@ pub(crate) mod test_support {
     }
 
     /// A fast configuration for the tiny model.
-    pub(crate) fn tiny_config(epochs: usize) -> TrainConfig {
+    pub fn tiny_config(epochs: usize) -> TrainConfig {
         TrainConfig {
             epochs,
             shapes_per_batch: 2,
@@ -903,7 +597,7 @@ pub(crate) mod test_support {
     }
 
     /// The tiny model trained on [`sphere_shapes`], trained once per test process.
-    pub(crate) fn trained_tiny() -> &'static (ShapeDecoder, Vec<Latents>) {
+    pub fn trained_tiny() -> &'static (ShapeDecoder, Vec<Latents>) {
         static TRAINED: OnceLock<(ShapeDecoder, Vec<Latents>)> = OnceLock::new();
         TRAINED.get_or_init(|| {
             let outcome = train(
@@ -1180,7 +874,7 @@ mod tests {
     #[test]
     fn host_code_clamping_matches_the_table_clamp() {
         let mut table = vec![3.0f32, 4.0, 0.3, 0.4];
-        clamp_row_norms(&mut table, 2, 1.0);
+        crate::model::engine::clamp_row_norms(&mut table, 2, 1.0);
         assert!((table[0] - 0.6).abs() < 1e-6 && (table[1] - 0.8).abs() < 1e-6);
         assert_eq!(&table[2..], &[0.3, 0.4]);
     }

@@ -797,7 +797,7 @@ fn profile_a_step() {
                     .unwrap();
             });
             let layer_flops = 2.0 * points as f64 * 256.0 * 256.0;
-            let (macs, _) = crate::bench::decoder::tests_support_macs(&config);
+            let macs = config.multiply_adds_per_point();
             println!(
                 "threads {threads}: gemm {points}x256x256 {:.1} ms ({:.1} GFLOP/s); forward {:.1} ms \
                  ({:.1} GFLOP/s), with dropout {:.1} ms; ttt loss+backward {:.1} ms; latents only {:.1} ms",

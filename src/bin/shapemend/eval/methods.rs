@@ -9,12 +9,12 @@ use burn::tensor::Device;
 
 use super::baseline::baseline_restoration;
 use super::{EvalError, Prediction, Restorer, without_ttt};
-use crate::data::shapes::ShapeClass;
-use crate::geometry::{Mesh, UpAxis};
-use crate::model::decoder::Part;
-use crate::model::file::ModelFile;
-use crate::restore::job::{JobError, Progress, RestoreJob, RestoreOptions};
-use crate::restore::join::JoinConfig;
+use shapemend::data::shapes::ShapeClass;
+use shapemend::geometry::{Mesh, UpAxis};
+use shapemend::model::decoder::Part;
+use shapemend::model::file::ModelFile;
+use shapemend::restore::job::{JobError, Progress, RestoreJob, RestoreOptions};
+use shapemend::restore::join::JoinConfig;
 
 /// Replaced by the class name in a model path pattern (`models/{class}.smm`).
 pub const CLASS_PLACEHOLDER: &str = "{class}";
@@ -67,7 +67,8 @@ pub enum MethodSource {
     Model(ModelMethod),
     /// Not available; every row of the method is skipped with this reason.
     Absent(String),
-    /// Another restorer.
+    /// Another restorer (the tests plug in their own; no command does).
+    #[cfg_attr(not(test), allow(dead_code))]
     Custom(Box<dyn Restorer>),
 }
 
@@ -168,6 +169,7 @@ impl EvalMethod {
     }
 
     /// A method whose predictions come from `restorer`.
+    #[cfg_attr(not(test), allow(dead_code))]
     pub fn custom(label: impl Into<String>, restorer: Box<dyn Restorer>) -> Self {
         Self {
             label: label.into(),

@@ -4,7 +4,7 @@
 use glam::{Vec2, Vec3};
 
 use super::{FRAME_MARGIN, RgbImage, View};
-use crate::geometry::{Aabb, Mesh};
+use shapemend::geometry::{Aabb, Mesh};
 
 /// Colour of pixels no surface covers.
 pub const BACKGROUND: [u8; 3] = [255, 255, 255];

@@ -1,5 +1,5 @@
 //! Decoder throughput: points per second of the four decoder workloads, on the burn path, on the
-//! fused kernel ([`crate::model::fused`]) and, when a Python with torch is installed, on the
+//! fused kernel ([`shapemend::model::fused`]) and, when a Python with torch is installed, on the
 //! PyTorch CPU reference `shared/bench/torch_decoder_step.py`, measured in one run.
 //!
 //! The four modes are those of the reference script: `train` (forward with dropout, the training
@@ -21,25 +21,22 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
-use burn::tensor::{Device, Tensor, TensorData, activation};
+use burn::tensor::Device;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::BenchError;
 use super::peak::fma_peak;
-use crate::model::decoder::{
-    DecoderConfig, LatentCodes, Latents, ShapeDecoder, ShapeDecoderConfig, SkipStyle,
+use shapemend::model::decoder::{
+    DecoderConfig, Latents, Part, ShapeDecoder, ShapeDecoderConfig, SkipStyle,
 };
-use crate::model::fused::{
-    ADAM_EPSILON, Adam, Batch, FusedDecoderPair, FusedError, FusedWorkspace, GradientScope,
-    Objective,
-};
-use crate::model::loss::{
-    CODE_REGULARISER, FitLossWeights, SegmentLabels, fit_loss, scalar, training_loss, ttt_loss,
-};
+use shapemend::model::engine::{Engine, Rates};
+use shapemend::model::fused::{FusedError, GradientScope, Kernel, Objective};
+use shapemend::model::loss::{CODE_REGULARISER, FitLossWeights};
+use shapemend::restore::fit::FitConfig;
+use shapemend::restore::ttt::TttConfig;
+use shapemend::train::TrainRecipe;
 
 /// The network line of the reference script, rewritten for other layouts.
 const TORCH_NETWORK_LINE: &str = "f, g = Net(zc, width, 8, 4), Net(zb, width, 5, None)";
@@ -418,22 +415,12 @@ impl DecoderBench {
     }
 }
 
-/// Multiply-adds per point of one forward pass, as the crate computes it and as the reference
-/// script does.
+/// Multiply-adds per point of one forward pass, as the crate computes it
+/// ([`ShapeDecoderConfig::multiply_adds_per_point`]) and as the reference script does (every
+/// layer on the whole input, per point).
 fn macs_per_point(config: &ShapeDecoderConfig) -> (usize, usize) {
-    let mut ours = 0;
     let mut torch = 0;
     for network in std::iter::once(&config.complete).chain(config.break_.as_ref()) {
-        let dims = network.layer_dims();
-        for (index, d) in dims.iter().enumerate() {
-            let reads_input = index == 0 || network.skip_layer == Some(index);
-            let per_point_inputs = if reads_input && index + 1 < dims.len() {
-                d.inputs - network.latent_dim
-            } else {
-                d.inputs
-            };
-            ours += per_point_inputs * d.outputs;
-        }
         let input = network.latent_dim + 3;
         let w = network.width;
         for index in 0..network.hidden_layers {
@@ -448,7 +435,7 @@ fn macs_per_point(config: &ShapeDecoderConfig) -> (usize, usize) {
         }
         torch += w;
     }
-    (ours, torch)
+    (config.multiply_adds_per_point(), torch)
 }
 
 /// Synthetic data of the reference script: points uniform in [−0.5, 0.5]³, C a ball of radius
@@ -456,6 +443,8 @@ fn macs_per_point(config: &ShapeDecoderConfig) -> (usize, usize) {
 struct Workload {
     points: usize,
     xyz: Vec<f32>,
+    /// The same points as vectors, for the occupancy of the forward mode.
+    points_xyz: Vec<glam::Vec3>,
     /// C, F, R, B labels per point.
     labels: [Vec<f32>; 4],
     zc: Vec<f32>,
@@ -482,6 +471,10 @@ impl Workload {
         let zb = code(config.break_latent_dim());
         Self {
             points,
+            points_xyz: xyz
+                .chunks_exact(3)
+                .map(|p| glam::Vec3::new(p[0], p[1], p[2]))
+                .collect(),
             xyz,
             labels,
             zc,
@@ -552,132 +545,33 @@ fn time_steps(
     })
 }
 
-/// The fused kernel's state across the steps of one mode.
-struct FusedRun {
-    pair: FusedDecoderPair,
-    workspace: FusedWorkspace,
-    network_adam: Adam,
-    code_adam: Adam,
-    codes: Vec<f32>,
+/// One mode's engine across its steps: the product's own step ([`Engine::step`]) on the kernel
+/// being timed, with the product's learning rates for the mode.
+struct EngineRun {
+    engine: Engine,
     rng: ChaCha8Rng,
 }
 
-impl FusedRun {
-    fn new(base: &FusedDecoderPair, workload: &Workload, threads: usize, seed: u64) -> Self {
-        let mut codes = workload.zc.clone();
-        codes.extend_from_slice(&workload.zb);
-        Self {
-            pair: base.clone(),
-            workspace: FusedWorkspace::new(threads),
-            network_adam: Adam::new(ADAM_EPSILON),
-            code_adam: Adam::new(ADAM_EPSILON),
-            codes,
-            rng: ChaCha8Rng::seed_from_u64(seed),
-        }
-    }
-
-    fn step(
-        &mut self,
-        mode: BenchMode,
+impl EngineRun {
+    fn new(
+        model: &ShapeDecoder,
         workload: &Workload,
-        segments: &[Vec<f32>; 4],
-    ) -> Result<(), BenchError> {
-        let split = workload.zc.len();
-        let (zc, zb) = self.codes.split_at(split);
-        let batch = Batch {
-            shapes: 1,
-            points_per_shape: workload.points,
-            xyz: &workload.xyz,
-            complete_latents: zc,
-            break_latents: zb,
+        mode: BenchMode,
+        kernel: Kernel,
+        seed: u64,
+    ) -> Result<Self, BenchError> {
+        let scope = match mode {
+            BenchMode::Train | BenchMode::Ttt => GradientScope::All,
+            BenchMode::Infer | BenchMode::Forward => GradientScope::LatentsOnly,
         };
-        let objective = match mode {
-            BenchMode::Train => Objective::Train {
-                segment: workload.points / 4,
-                complete: &segments[0],
-                fractured: &segments[1],
-                restoration: &segments[2],
-                break_: &segments[3],
-                code_weight: CODE_REGULARISER,
-            },
-            BenchMode::Ttt => Objective::Ttt {
-                fractured: &workload.labels[1],
-                pseudo_restoration: &workload.labels[2],
-                alpha: 0.1,
-            },
-            BenchMode::Infer => Objective::Fit {
-                fractured: &workload.labels[1],
-                weights: FitLossWeights::default(),
-            },
-            BenchMode::Forward => {
-                let (c, b) = self.pair.forward(&mut self.workspace, &batch, None)?;
-                let sigmoid = |x: f32| 1.0 / (1.0 + (-x).exp());
-                let mean: f32 = c
-                    .iter()
-                    .zip(b)
-                    .map(|(&c, &b)| sigmoid(c) * sigmoid(b))
-                    .sum::<f32>()
-                    / c.len() as f32;
-                std::hint::black_box(mean);
-                return Ok(());
-            }
-        };
-        if mode == BenchMode::Infer {
-            self.pair.loss_and_gradients(
-                &mut self.workspace,
-                &batch,
-                &objective,
-                GradientScope::LatentsOnly,
-                None,
-            )?;
-        } else {
-            self.pair.train_step(
-                &mut self.workspace,
-                &batch,
-                &objective,
-                Some(&mut self.rng),
-                &mut self.network_adam,
-                5e-4,
-            )?;
-        }
-        let gradients = self.workspace.gradients();
-        let mut code_grads = gradients.complete_latents.clone();
-        code_grads.extend_from_slice(&gradients.break_latents);
-        self.code_adam.step(&mut self.codes, &code_grads, 1e-3);
-        Ok(())
-    }
-}
-
-/// The burn path's state across the steps of one mode.
-struct BurnRun {
-    /// `Option`s so that the optimizers can take them by value without a clone, as in training.
-    decoder: Option<ShapeDecoder>,
-    frozen: ShapeDecoder,
-    codes: Option<LatentCodes>,
-    network_optimizer: burn::optim::ModuleOptimizer,
-    code_optimizer: burn::optim::ModuleOptimizer,
-    rng: ChaCha8Rng,
-    plain: Device,
-}
-
-impl BurnRun {
-    fn new(base: &ShapeDecoder, workload: &Workload, seed: u64) -> Self {
-        let plain = base.device().without_autodiff();
-        let train_device = plain.clone().autodiff();
-        let decoder = base.clone().valid().train();
-        let rows = [Latents {
+        let codes = [Latents {
             complete: workload.zc.clone(),
             break_: workload.zb.clone(),
         }];
-        Self {
-            decoder: Some(decoder),
-            frozen: base.clone().valid(),
-            codes: Some(LatentCodes::from_rows(&rows, None, &train_device)),
-            network_optimizer: AdamConfig::new().with_epsilon(ADAM_EPSILON).init(),
-            code_optimizer: AdamConfig::new().with_epsilon(ADAM_EPSILON).init(),
+        Ok(Self {
+            engine: Engine::new(model, &codes, kernel, scope)?,
             rng: ChaCha8Rng::seed_from_u64(seed),
-            plain,
-        }
+        })
     }
 
     fn step(
@@ -686,86 +580,57 @@ impl BurnRun {
         workload: &Workload,
         segments: &[Vec<f32>; 4],
     ) -> Result<(), BenchError> {
-        let n = workload.points;
-        let plain = &self.plain;
-        let xyz = Tensor::<3>::from_data(TensorData::new(workload.xyz.clone(), [1, n, 3]), plain);
-        let labels = |values: &[f32]| {
-            Tensor::<2>::from_data(TensorData::new(values.to_vec(), [1, values.len()]), plain)
-        };
-        if mode == BenchMode::Forward {
-            let (zc, zb) = Latents {
-                complete: workload.zc.clone(),
-                break_: workload.zb.clone(),
-            }
-            .to_tensors(plain);
-            let logits = self.frozen.forward(zc, zb, xyz);
-            let mean = (activation::sigmoid(logits.complete)
-                * activation::sigmoid(
-                    logits
-                        .break_
-                        .unwrap_or_else(|| Tensor::zeros([1, n], plain)),
-                ))
-            .mean();
-            std::hint::black_box(scalar(&mean));
-            return Ok(());
-        }
-        let (Some(decoder), Some(codes)) = (self.decoder.take(), self.codes.take()) else {
-            return Err(BenchError::InvalidOptions(
-                "a failed step left no model".into(),
-            ));
-        };
-        let (zc, zb) = codes.tensors();
-        let zb = zb.ok_or(FusedError::NoBreakNetwork)?;
-        let loss = match mode {
-            BenchMode::Train => {
-                let logits =
-                    decoder.forward_train(zc.clone(), Some(zb.clone()), xyz, &mut self.rng);
-                let q = n / 4;
-                let shaped =
-                    |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, q]), plain);
-                let labels = SegmentLabels {
-                    segment: q,
-                    complete: shaped(&segments[0]),
-                    fractured: Some(shaped(&segments[1])),
-                    restoration: Some(shaped(&segments[2])),
-                    break_: Some(shaped(&segments[3])),
-                };
-                training_loss(&logits, &labels, zc, Some(zb), CODE_REGULARISER).total
-            }
+        let (objective, rates) = match mode {
+            BenchMode::Train => (
+                Objective::Train {
+                    segment: workload.points / 4,
+                    complete: &segments[0],
+                    fractured: &segments[1],
+                    restoration: &segments[2],
+                    break_: &segments[3],
+                    code_weight: CODE_REGULARISER,
+                },
+                Rates {
+                    network: TrainRecipe::SHIPPED.network_lr,
+                    code: TrainRecipe::SHIPPED.code_lr,
+                },
+            ),
             BenchMode::Ttt => {
-                let logits = decoder.forward_train(zc, Some(zb), xyz, &mut self.rng);
-                ttt_loss(
-                    &logits,
-                    labels(&workload.labels[1]),
-                    labels(&workload.labels[2]),
-                    0.1,
+                let lr = TttConfig::default().peak_lr;
+                (
+                    Objective::Ttt {
+                        fractured: &workload.labels[1],
+                        pseudo_restoration: &workload.labels[2],
+                        alpha: TttConfig::default().alpha,
+                    },
+                    Rates {
+                        network: lr,
+                        code: lr,
+                    },
                 )
-                .ok_or(FusedError::NoBreakNetwork)?
-                .total
             }
-            _ => {
-                let logits = self.frozen.forward(zc.clone(), Some(zb.clone()), xyz);
-                fit_loss(
-                    &logits,
-                    labels(&workload.labels[1]),
-                    zc,
-                    Some(zb),
-                    &FitLossWeights::default(),
-                )
-                .total
+            BenchMode::Infer => (
+                Objective::Fit {
+                    fractured: &workload.labels[1],
+                    weights: FitLossWeights::default(),
+                },
+                Rates {
+                    network: 0.0,
+                    code: FitConfig::default().learning_rate,
+                },
+            ),
+            BenchMode::Forward => {
+                let occupancy = self
+                    .engine
+                    .occupancy(0, &workload.points_xyz, Part::Fractured)?;
+                std::hint::black_box(occupancy.iter().sum::<f32>() / occupancy.len() as f32);
+                return Ok(());
             }
         };
-        std::hint::black_box(scalar(&loss));
-        let mut grads = loss.backward();
-        let decoder = if mode == BenchMode::Infer {
-            decoder
-        } else {
-            let network_grads = GradientsParams::from_module(&mut grads, &decoder);
-            self.network_optimizer.step(5e-4, decoder, network_grads)
-        };
-        let code_grads = GradientsParams::from_module(&mut grads, &codes);
-        self.codes = Some(self.code_optimizer.step(1e-3, codes, code_grads));
-        self.decoder = Some(decoder);
+        let report =
+            self.engine
+                .step(&[0], &workload.xyz, &objective, rates, Some(&mut self.rng))?;
+        std::hint::black_box(report.total);
         Ok(())
     }
 }
@@ -801,8 +666,6 @@ pub fn bench_decoder(
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
     let device = Device::flex();
     let model = config.init(&device, &mut rng)?;
-    let pair = FusedDecoderPair::from_decoder(&model)?;
-    let train_model = model.clone().train();
     let workload = Workload::new(config, points, &mut rng);
     let segments = workload.segment_labels();
 
@@ -826,7 +689,7 @@ pub fn bench_decoder(
         for mode in BenchMode::ALL {
             let seed = options.seed ^ ((round as u64) << 8) ^ (mode as u64);
             let times = pool.install(|| {
-                let mut run = FusedRun::new(&pair, &workload, options.threads, seed);
+                let mut run = EngineRun::new(&model, &workload, mode, Kernel::Fused, seed)?;
                 time_steps(options.warmup, options.steps, || {
                     run.step(mode, &workload, &segments)
                 })
@@ -835,12 +698,7 @@ pub fn bench_decoder(
             fused_cpu.set(mode, times.cpu.map_or(f64::NAN, |cpu| points as f64 / cpu));
             if options.burn {
                 let times = pool.install(|| {
-                    let base = if mode == BenchMode::Infer || mode == BenchMode::Forward {
-                        &model
-                    } else {
-                        &train_model
-                    };
-                    let mut run = BurnRun::new(base, &workload, seed);
+                    let mut run = EngineRun::new(&model, &workload, mode, Kernel::Burn, seed)?;
                     time_steps(options.warmup, options.steps, || {
                         run.step(mode, &workload, &segments)
                     })
@@ -980,11 +838,6 @@ pub fn markdown_rows(bench: &DecoderBench, preset: &str) -> String {
         ));
     }
     out
-}
-
-#[cfg(test)]
-pub(crate) fn tests_support_macs(config: &ShapeDecoderConfig) -> (usize, usize) {
-    macs_per_point(config)
 }
 
 #[cfg(test)]

@@ -4,8 +4,8 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::{EvalDataset, EvalError, EvalReport, ObjectRow, PartScore, RowStatus};
-use crate::data::shapes::ShapeClass;
-use crate::geometry::metrics::{ARTEFACT_RADIUS, INTERFACE_EPSILON, JoinReport};
+use shapemend::data::shapes::ShapeClass;
+use shapemend::geometry::metrics::{ARTEFACT_RADIUS, INTERFACE_EPSILON, JoinReport};
 
 /// Name of the Markdown tables in an output directory.
 pub const MARKDOWN_FILE: &str = "eval.md";

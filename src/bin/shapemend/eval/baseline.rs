@@ -3,11 +3,11 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::geometry::marching_cubes::marching_cubes_closed;
-use crate::geometry::winding::WindingNumber;
-use crate::geometry::{GridSpec, Mesh, Occupancy};
-use crate::restore::extract::largest_components;
-use crate::restore::job::JobError;
+use shapemend::geometry::marching_cubes::marching_cubes_closed;
+use shapemend::geometry::winding::WindingNumber;
+use shapemend::geometry::{GridSpec, Mesh, Occupancy};
+use shapemend::restore::extract::largest_components;
+use shapemend::restore::job::JobError;
 
 /// Empty cells kept around the minuend's box, so the difference never touches the grid border.
 const MARGIN_CELLS: usize = 2;

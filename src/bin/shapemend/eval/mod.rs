@@ -12,7 +12,7 @@
 //! same seeds (the prediction takes the floor's first sample set).
 //!
 //! Test objects are shapes no model is trained on: test shape `i` of base seed `s` has shape
-//! seed [`TEST_SEED_OFFSET`]` + s + i` (the on-the-fly convention of [`crate::data::dataset`]),
+//! seed [`TEST_SEED_OFFSET`]` + s + i` (the on-the-fly convention of [`shapemend::data::dataset`]),
 //! fractured with [`fracture_seed`] of it, so Dataset 1 and Dataset 2 break the same shapes
 //! differently. A model whose recorded training shapes (seeds `seed..seed + shapes` of its
 //! training summary, as `shapemend train` makes them) overlap the test seeds is refused (its rows
@@ -42,23 +42,21 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::data::dataset::{DatasetError, TEST_SEED_OFFSET, fracture_seed, make_training_shape};
-use crate::data::fracture::{FractureConfig, PartMeshes};
-use crate::data::shapes::ShapeClass;
-use crate::geometry::io::{MeshFormat, write_mesh};
-use crate::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, JoinReport, chamfer, join_report};
-use crate::geometry::{Mesh, UpAxis};
-use crate::restore::job::{JobError, Progress, ProgressFn, RestoreOptions};
-use crate::seed::mix_seed;
+use shapemend::data::dataset::{
+    DatasetError, TEST_SEED_OFFSET, fracture_seed, make_training_shape,
+};
+use shapemend::data::fracture::{FractureConfig, PartMeshes};
+use shapemend::data::shapes::ShapeClass;
+use shapemend::geometry::io::{MeshFormat, write_mesh};
+use shapemend::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, JoinReport, chamfer, join_report};
+use shapemend::geometry::{Mesh, UpAxis};
+use shapemend::restore::job::{JobError, Progress, ProgressFn, RestoreOptions};
+use shapemend::seed::mix_seed;
 
-pub use baseline::difference_mesh;
 pub use curves::{CURVES_HEIGHT, CURVES_WIDTH, write_curves_png};
 pub use meshes::{MeshObject, make_mesh_object, parse_manifest};
-pub use methods::{CLASS_PLACEHOLDER, EvalMethod, MethodSource, ModelKind, ModelMethod};
-pub use report::{
-    Aggregate, CSV_FILE, CURVES_FILE, FloorAggregate, MARKDOWN_FILE, ReportFiles, Stats,
-    write_report,
-};
+pub use methods::EvalMethod;
+pub use report::write_report;
 
 /// Surface samples of the dense Chamfer estimate beside the paper's 2000.
 pub const DENSE_CHAMFER_SAMPLES: usize = 30_000;

@@ -8,13 +8,14 @@ pub mod restore;
 
 use thiserror::Error;
 
-pub use decoder::{DecoderBench, DecoderBenchOptions, bench_decoder};
+pub use decoder::{DecoderBenchOptions, bench_decoder};
 pub use restore::{RestoreBenchRun, RestoreVariant, bench_restore};
 
-use crate::geometry::metrics::MetricsError;
-use crate::model::decoder::DecoderError;
-use crate::model::fused::FusedError;
-use crate::restore::job::JobError;
+use shapemend::geometry::metrics::MetricsError;
+use shapemend::model::decoder::DecoderError;
+use shapemend::model::engine::EngineError;
+use shapemend::model::fused::FusedError;
+use shapemend::restore::job::JobError;
 
 /// What can stop a benchmark.
 #[derive(Debug, Error)]
@@ -28,6 +29,9 @@ pub enum BenchError {
     /// The fused kernel refused the request.
     #[error(transparent)]
     Fused(#[from] FusedError),
+    /// The engine could not be built or stepped.
+    #[error(transparent)]
+    Engine(#[from] EngineError),
     /// The thread pool could not be built.
     #[error("cannot build a thread pool: {0}")]
     ThreadPool(String),

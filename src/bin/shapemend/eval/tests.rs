@@ -4,15 +4,18 @@ use std::path::{Path, PathBuf};
 use burn::tensor::Device;
 use glam::Vec3;
 
+use super::baseline::difference_mesh;
 use super::curves::step_curve;
+use super::methods::MethodSource;
+use super::report::Stats;
 use super::*;
-use crate::data::dataset::TEST_SEED_OFFSET;
-use crate::model::decoder::ShapeDecoderConfig;
-use crate::model::file::{LossSummary, ModelFile, TrainingSummary};
-use crate::restore::job::Stage;
-use crate::restore::join::JoinConfig;
-use crate::train::test_support::{sphere_shapes, tiny_config, trained_tiny};
-use crate::train::{TrainHooks, train};
+use shapemend::data::dataset::TEST_SEED_OFFSET;
+use shapemend::model::decoder::ShapeDecoderConfig;
+use shapemend::model::file::{LossSummary, ModelFile, TrainingSummary};
+use shapemend::restore::job::Stage;
+use shapemend::restore::join::JoinConfig;
+use shapemend::train::test_support::{sphere_shapes, tiny_config, trained_tiny};
+use shapemend::train::{TrainHooks, train};
 
 fn temp_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("shapemend-eval-{tag}-{}", std::process::id()));

@@ -12,12 +12,12 @@ use std::time::{Duration, Instant};
 use serde::{Deserialize, Serialize};
 
 use super::BenchError;
-use crate::geometry::Mesh;
-use crate::geometry::metrics::chamfer;
-use crate::model::decoder::ShapeDecoder;
-use crate::model::fused::Kernel;
-use crate::restore::fit::Part;
-use crate::restore::job::{Progress, RestoreJob, RestoreOptions};
+use shapemend::geometry::Mesh;
+use shapemend::geometry::metrics::chamfer;
+use shapemend::model::decoder::ShapeDecoder;
+use shapemend::model::fused::Kernel;
+use shapemend::restore::fit::Part;
+use shapemend::restore::job::{Progress, RestoreJob, RestoreOptions};
 
 /// Surface samples per mesh of the Chamfer distance (the paper's 2000; see METHOD.md §7).
 const CHAMFER_SAMPLES: usize = 2000;

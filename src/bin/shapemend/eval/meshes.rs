@@ -5,17 +5,17 @@
 //! broken by the fracture tool with the
 //! data set's removed-volume range, exactly as a procedural test shape is; its ground truth is
 //! then the winding-number occupancy of the mesh itself. The files come from a manifest or a
-//! directory ([`crate::data::mesh_files`]); their class labels name procedural classes.
+//! directory ([`shapemend::data::mesh_files`]); their class labels name procedural classes.
 
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 
 use super::{EvalDataset, TestObject};
-use crate::data::fracture::{FractureConfig, fracture_mesh};
-use crate::data::mesh_files::{self, MeshEntry};
-use crate::data::shapes::ShapeClass;
-use crate::seed::mix_seed;
+use shapemend::data::fracture::{FractureConfig, fracture_mesh};
+use shapemend::data::mesh_files::{self, MeshEntry};
+use shapemend::data::shapes::ShapeClass;
+use shapemend::seed::mix_seed;
 
 /// Stream of [`mix_seed`] giving a mesh object's fracture seed.
 const FRACTURE_SEED_STREAM: u64 = 0x00f1_1e5e;
@@ -31,7 +31,7 @@ pub struct MeshObject {
     pub up: Vec3,
 }
 
-/// Reads a manifest ([`crate::data::mesh_files`]) whose class labels are procedural classes,
+/// Reads a manifest ([`shapemend::data::mesh_files`]) whose class labels are procedural classes,
 /// whose models restore the objects.
 pub fn parse_manifest(text: &str) -> Result<Vec<MeshObject>, String> {
     mesh_files::parse_manifest(text)?
@@ -91,7 +91,7 @@ pub fn make_mesh_object(
         shape_seed: name_key,
         fracture_seed,
         removed_fraction: output.summary.removed_fraction,
-        meshes: crate::data::fracture::PartMeshes {
+        meshes: shapemend::data::fracture::PartMeshes {
             complete: output.complete,
             fractured: output.fractured,
             restoration: output.restoration,
@@ -102,7 +102,7 @@ pub fn make_mesh_object(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::Mesh;
+    use shapemend::geometry::Mesh;
 
     #[test]
     fn manifest_classes_must_be_known() {
@@ -119,7 +119,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         // A capsule-like solid lying along X, stood up by its manifest entry.
         let solid = Mesh::icosphere(Vec3::ZERO, 1.0, 3).mapped(|p| p * Vec3::new(2.0, 1.0, 1.0));
-        crate::geometry::io::write_mesh(&solid, &dir.join("lying.stl"), None).unwrap();
+        shapemend::geometry::io::write_mesh(&solid, &dir.join("lying.stl"), None).unwrap();
         let object = MeshObject {
             path: PathBuf::from("lying.stl"),
             class: ShapeClass::Vase,

@@ -18,8 +18,8 @@ use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 use thiserror::Error;
 
-use crate::geometry::mesh::MeshError;
-use crate::geometry::{Aabb, Mesh, UpAxis};
+use shapemend::geometry::mesh::MeshError;
+use shapemend::geometry::{Aabb, Mesh, UpAxis};
 
 pub use raster::{BACKGROUND, Camera};
 
@@ -106,6 +106,7 @@ impl RgbImage {
     }
 
     /// The colour at column `x`, row `y` (`None` outside the image).
+    #[cfg(test)]
     pub fn pixel(&self, x: u32, y: u32) -> Option<[u8; 3]> {
         if x >= self.width || y >= self.height {
             return None;
@@ -115,6 +116,7 @@ impl RgbImage {
     }
 
     /// Every pixel's colour, row by row.
+    #[cfg(test)]
     pub fn colours(&self) -> impl Iterator<Item = [u8; 3]> + '_ {
         self.pixels.chunks_exact(3).map(|c| [c[0], c[1], c[2]])
     }

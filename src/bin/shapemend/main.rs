@@ -1,5 +1,11 @@
-//! The `shapemend` command line: generate, fracture, dataset, chamfer (and, as the engine lands,
-//! train, restore, eval, render, bench). Thin: it parses, calls the library, prints.
+//! The `shapemend` command line: generate, fracture, dataset, train, restore, eval, render, bench,
+//! join, chamfer. The commands parse, call the library and print; what only the tool needs —
+//! evaluation reports ([`eval`]), benchmarks ([`bench`]) and pictures ([`render`]) — lives here,
+//! out of the C library.
+
+mod bench;
+mod eval;
+mod render;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -9,8 +15,12 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
+use crate::bench::{DecoderBenchOptions, bench_decoder};
+use crate::eval::{
+    EvalConfig, EvalDataset, EvalMethod, EvalProgress, EvalStage, MeshObject, evaluate,
+    parse_manifest, write_report,
+};
 use burn::prelude::Device;
-use shapemend::bench::{self, DecoderBenchOptions, bench_decoder};
 use shapemend::data::dataset::{
     TrainingShape, VALIDATION_SEED_OFFSET, make_mesh_training_shapes, make_training_shape,
 };
@@ -20,10 +30,6 @@ use shapemend::data::mesh_files::{
     read_upright_unit,
 };
 use shapemend::data::shapes::{ProceduralShape, ShapeClass};
-use shapemend::eval::{
-    EvalConfig, EvalDataset, EvalMethod, EvalProgress, MeshObject, evaluate, parse_manifest,
-    write_report,
-};
 use shapemend::geometry::Mesh;
 use shapemend::geometry::io::{MeshFormat, read_mesh, write_mesh};
 use shapemend::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, chamfer, join_report};
@@ -806,7 +812,7 @@ fn run(command: Command) -> CliResult {
         } => {
             let fractured = read_mesh(&fractured)?;
             let restoration = read_mesh(&restoration)?;
-            shapemend::render::render_restoration_png(
+            crate::render::render_restoration_png(
                 &fractured,
                 &restoration,
                 up,
@@ -1391,16 +1397,27 @@ fn train(
 }
 
 fn eval(config: &EvalConfig, methods: &mut [EvalMethod], out: &Path) -> CliResult {
-    let objects = config.datasets.len()
-        * config
-            .classes
-            .iter()
-            .map(|&c| config.objects_of(c))
-            .sum::<usize>();
-    let bar = progress_bar(objects as u64, "eval");
+    let bar = progress_bar(0, "eval");
     let report = evaluate(config, methods, &mut |p: &EvalProgress| {
+        bar.set_length(p.objects_total as u64);
         bar.set_position(p.objects_done as u64);
-        bar.set_message(format!("{} {}", p.class.name(), p.object));
+        let doing = match p.stage {
+            EvalStage::Preparing => "fracturing".to_string(),
+            EvalStage::Restoring { methods, progress } => format!(
+                "{methods}: {:?} {}/{}",
+                progress.stage,
+                progress.step + 1,
+                progress.total_steps
+            ),
+            EvalStage::Scoring { method } => format!("scoring {method}"),
+            EvalStage::ObjectDone => "done".to_string(),
+        };
+        bar.set_message(format!(
+            "{} {} {}: {doing}",
+            p.dataset.name(),
+            p.class.name(),
+            p.object
+        ));
         true
     })?;
     bar.finish();
