@@ -368,6 +368,34 @@ impl Engine {
         }
     }
 
+    /// This engine as an evaluator of what it trained: the optimizer states and the working
+    /// buffers are dropped and the networks stop training, so a job that keeps it from its last
+    /// optimisation to its extractions holds its weights and codes only.
+    pub fn into_evaluator(mut self) -> Self {
+        self.scope = GradientScope::LatentsOnly;
+        match &mut self.kernel {
+            KernelState::Burn(state) => {
+                state.networks = state.networks.valid();
+                state.network_optimizer = adam();
+                state.code_optimizer = adam();
+            }
+            KernelState::Fused(state) => {
+                state.network_optimizer = Adam::new(ADAM_EPSILON);
+                state.code_optimizer = Adam::new(ADAM_EPSILON);
+            }
+        }
+        self.release_buffers();
+        self
+    }
+
+    /// Frees the working buffers that steps and evaluations grew to their largest batch (they
+    /// grow back on demand): an extraction's grid would otherwise stay allocated in a kept job.
+    pub fn release_buffers(&mut self) {
+        if let KernelState::Fused(state) = &mut self.kernel {
+            state.workspace = FusedWorkspace::new(state.workspace.threads());
+        }
+    }
+
     /// The networks on the plain device, dropout off: what restores and model files use.
     pub fn decoder(&self) -> Result<ShapeDecoder, EngineError> {
         match &self.kernel {
@@ -710,6 +738,49 @@ mod tests {
                     .unwrap()
             })
             .collect()
+    }
+
+    #[test]
+    fn an_evaluator_keeps_what_was_trained_and_drops_the_optimizer_states() {
+        let (model, latents) = trained_tiny();
+        let points = probe_points();
+        let labels: Vec<f32> = points
+            .iter()
+            .map(|p| f32::from(u8::from(p.y < 0.1)))
+            .collect();
+        for kernel in [Kernel::Burn, Kernel::Fused] {
+            let mut engine = Engine::new(model, &latents[..1], kernel, GradientScope::All).unwrap();
+            let fresh = engine.optimizer_states().unwrap();
+            ttt_steps(&mut engine, &labels, 1.0);
+            let trained = engine.occupancy(0, &points, Part::Complete).unwrap();
+            let trained_breaks = engine.complete_and_break(0, &points).unwrap();
+            let trained_codes = engine.latents_of(0);
+            assert_ne!(engine.optimizer_states().unwrap(), fresh, "{kernel:?}");
+            let mut evaluator = engine.into_evaluator();
+            assert_eq!(evaluator.optimizer_states().unwrap(), fresh, "{kernel:?}");
+            assert_eq!(evaluator.latents_of(0), trained_codes, "{kernel:?}");
+            assert_eq!(
+                evaluator.occupancy(0, &points, Part::Complete).unwrap(),
+                trained
+            );
+            evaluator.release_buffers();
+            assert_eq!(
+                evaluator.complete_and_break(0, &points).unwrap(),
+                trained_breaks
+            );
+            // What a job extracted before: an engine built anew from the trained networks.
+            let rebuilt = &mut Engine::new(
+                &evaluator.decoder().unwrap(),
+                &[trained_codes],
+                kernel,
+                GradientScope::LatentsOnly,
+            )
+            .unwrap();
+            assert_eq!(
+                rebuilt.occupancy(0, &points, Part::Complete).unwrap(),
+                trained
+            );
+        }
     }
 
     #[test]

@@ -220,6 +220,17 @@ pub fn fit_latents(
     config: &FitConfig,
     progress: &mut dyn FnMut(usize, usize, f32) -> bool,
 ) -> Result<Latents, OptimiseError> {
+    Ok(fit_latents_engine(model, observed, config, progress)?.latents_of(0))
+}
+
+/// [`fit_latents`], returning the engine that holds the fitted codes (row 0) on the model's
+/// networks, so that a restore evaluates them without building another.
+pub fn fit_latents_engine(
+    model: &ShapeDecoder,
+    observed: &ObservedSamples,
+    config: &FitConfig,
+    progress: &mut dyn FnMut(usize, usize, f32) -> bool,
+) -> Result<Engine, OptimiseError> {
     if config.points_per_iteration < 2
         || !(config.learning_rate.is_finite() && config.learning_rate > 0.0)
     {
@@ -260,7 +271,7 @@ pub fn fit_latents(
             return Err(OptimiseError::Cancelled);
         }
     }
-    Ok(engine.latents_of(0))
+    Ok(engine)
 }
 
 /// The observed samples split by side of F.

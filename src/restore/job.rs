@@ -17,7 +17,7 @@ use super::extract::{
     ExtractConfig, ExtractError, MAX_RESOLUTION, MIN_OFFSET_RESOLUTION, extract_multires,
     largest_components, offset_solid_mesh,
 };
-use super::fit::{FitConfig, Latents, ObservedSamples, OptimiseError, Part, fit_latents};
+use super::fit::{FitConfig, Latents, ObservedSamples, OptimiseError, Part, fit_latents_engine};
 use super::join::{FractureJoin, JoinConfig, piece_with_most_restoration};
 pub use super::options::{
     FAST_GRID_RESOLUTION, FAST_INFER_ITERATIONS, FAST_POINTS_PER_ITERATION, FAST_SAMPLE_COUNT,
@@ -144,13 +144,16 @@ enum State {
     Empty,
     /// Input set, nothing fitted.
     HasInput(Input),
-    /// Codes fitted; `tuned` holds the test-time trained networks and codes once that ran. (Not
-    /// the TTT engine itself: its optimizer states and workspace would live as long as the job,
-    /// and a C host's many long-lived jobs would hold that memory for nothing.)
+    /// Codes fitted. `evaluator` is the engine extraction evaluates, kept from the optimisation
+    /// that made it: the fit's (the model's networks, the fitted codes) or, once test-time
+    /// training ran (`tuned`), the TTT's. As an evaluator it holds no optimizer states and frees
+    /// its buffers after each extraction, so a C host's many long-lived jobs hold weights and
+    /// codes only.
     Inferred {
         input: Input,
         fitted: Latents,
-        tuned: Option<Box<(ShapeDecoder, Latents)>>,
+        evaluator: Box<Engine>,
+        tuned: bool,
     },
 }
 
@@ -369,7 +372,7 @@ impl<'m> RestoreJob<'m> {
             ..FitConfig::default()
         };
         let started = Instant::now();
-        let result = fit_latents(
+        let result = fit_latents_engine(
             &self.model,
             &input.observed,
             &config,
@@ -377,11 +380,12 @@ impl<'m> RestoreJob<'m> {
         );
         self.timings.infer = started.elapsed();
         match result {
-            Ok(fitted) => {
+            Ok(engine) => {
                 self.state = State::Inferred {
                     input,
-                    fitted,
-                    tuned: None,
+                    fitted: engine.latents_of(0),
+                    evaluator: Box::new(engine.into_evaluator()),
+                    tuned: false,
                 };
                 Ok(())
             }
@@ -399,6 +403,7 @@ impl<'m> RestoreJob<'m> {
         let State::Inferred {
             input,
             fitted,
+            evaluator,
             tuned,
         } = &mut self.state
         else {
@@ -407,7 +412,18 @@ impl<'m> RestoreJob<'m> {
         if self.cancel.load(Ordering::SeqCst) {
             return Err(JobError::Cancelled);
         }
-        *tuned = None;
+        if *tuned {
+            // Back to the fitted codes on the model first: what a failed or cancelled TTT leaves.
+            **evaluator = Engine::new(
+                &self.model,
+                std::slice::from_ref(fitted),
+                self.options.kernel,
+                GradientScope::LatentsOnly,
+            )
+            .map_err(OptimiseError::from)?
+            .into_evaluator();
+            *tuned = false;
+        }
         if self.options.ttt_iterations == 0 {
             return Ok(());
         }
@@ -438,11 +454,8 @@ impl<'m> RestoreJob<'m> {
             &mut optimiser_callback(Stage::Ttt, &self.cancel, progress),
         );
         self.timings.ttt = started.elapsed();
-        let engine = result?;
-        *tuned = Some(Box::new((
-            engine.decoder().map_err(OptimiseError::from)?,
-            engine.latents_of(0),
-        )));
+        **evaluator = result?.into_evaluator();
+        *tuned = true;
         Ok(())
     }
 
@@ -460,16 +473,14 @@ impl<'m> RestoreJob<'m> {
     /// offset by the clearance when that is not zero. The mesh is closed and outward-oriented.
     pub fn extract(&mut self, part: Part, progress: &mut ProgressFn<'_>) -> Result<Mesh, JobError> {
         let Self {
-            model,
             options,
             state,
             cancel,
             timings,
+            ..
         } = self;
         let State::Inferred {
-            input,
-            fitted,
-            tuned,
+            input, evaluator, ..
         } = state
         else {
             return Err(JobError::BadState("extract needs infer first"));
@@ -482,18 +493,7 @@ impl<'m> RestoreJob<'m> {
                 "the clearance must be finite".into(),
             ));
         }
-        let (decoder, latents) = match tuned {
-            Some(tuned) => (&tuned.0, &tuned.1),
-            None => (&**model, &*fitted),
-        };
-        // One engine for this extraction only, dropped with its buffers when it ends.
-        let engine = &mut Engine::new(
-            decoder,
-            std::slice::from_ref(latents),
-            options.kernel,
-            GradientScope::LatentsOnly,
-        )
-        .map_err(OptimiseError::from)?;
+        let engine: &mut Engine = evaluator;
         let config = ExtractConfig {
             resolution: options.grid_resolution,
             ..ExtractConfig::default()
@@ -584,6 +584,7 @@ impl<'m> RestoreJob<'m> {
             }
             Ok(frame.mesh_to_caller(&mesh))
         })();
+        engine.release_buffers();
         timings.extract = started.elapsed();
         result
     }
