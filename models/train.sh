@@ -8,8 +8,8 @@
 # per step, Adam 1e-3 / 2e-3 halved every 40 epochs, 125 epochs (4000 steps, 33M labelled
 # points), 5 validation shapes every 25 epochs.
 # One worker thread per class and two classes at a time (results are deterministic for a given
-# thread count): about 16 min per pair of classes on the 2-core machine (67 min for the vase and
-# the table, see class_flags). Checkpoints every 10
+# thread count): about 16 min per pair of classes on the 2-core machine (51-67 min each for the
+# vase, the table and the bottle, see class_flags). Checkpoints every 10
 # epochs and logs go to target/train/; a stopped run resumes with RESUME=1.
 set -euo pipefail
 bin=${SHAPEMEND:-target/release/shapemend}
@@ -32,7 +32,7 @@ resume=()
 # about 67 min each on one thread. The baselines keep the recipe.
 class_flags() {
   case "$kind:$1" in
-    shipped:vase|shipped:table) echo --epochs 500 --lr-halving 125 --validate-every 50 --validation-shapes 8 ;;
+    shipped:vase|shipped:table|shipped:bottle) echo --epochs 500 --lr-halving 125 --validate-every 50 --validation-shapes 8 ;;
   esac
 }
 train_one() {
