@@ -62,10 +62,11 @@ static atomic_int cancelled_by_callback, cancelled_by_thread, cancel_missed, rer
 static atomic_int extracts_ok, extracts_empty, runs_empty, unexpected, late_cancels;
 static long peak_rss_at_50 = -1, rss_at_50 = -1, rss_at_end = -1, heap_at_50 = -1, heap_at_end = -1;
 
-/* Jobs per round: every worker waits at a barrier after each round, so the RSS measured there
- * (after handing freed memory back with malloc_trim) is what the library still holds between
- * jobs, free of the peaks of whichever jobs happened to overlap. */
+/* Jobs per round: every worker waits at a barrier after each round, so the memory measured there
+ * is what the library still holds between jobs, free of the peaks of whichever jobs happened to
+ * overlap. Growth is judged from the first round to the last, so only runs of several rounds. */
 #define ROUND 50
+static int judges_growth(void) { return cfg.jobs > ROUND; }
 static pthread_barrier_t round_barrier;
 
 /* One slot per worker: the canceller thread cancels the slot's job while it runs. */
@@ -121,10 +122,15 @@ static long live_heap_kib(void) {
 static void restart_without_thread_caches(char **argv) {
 #ifdef HAVE_MALLINFO2
     const char *tunables = getenv("GLIBC_TUNABLES");
-    if (cfg.jobs <= ROUND || (tunables && strstr(tunables, "glibc.malloc.tcache_count=0"))) return;
+    if (!judges_growth() || (tunables && strstr(tunables, "glibc.malloc.tcache_count=0"))) return;
     char value[512];
-    snprintf(value, sizeof value, "%s%sglibc.malloc.tcache_count=0", tunables ? tunables : "",
-             tunables && *tunables ? ":" : "");
+    int length = snprintf(value, sizeof value, "%s%sglibc.malloc.tcache_count=0",
+                          tunables ? tunables : "", tunables && *tunables ? ":" : "");
+    /* A truncated value would lack the setting, and every restart would restart again. */
+    if (length < 0 || (size_t)length >= sizeof value) {
+        fprintf(stderr, "soak: GLIBC_TUNABLES too long to add the thread-cache setting\n");
+        return;
+    }
     setenv("GLIBC_TUNABLES", value, 1);
     fflush(stdout);
     execv("/proc/self/exe", argv);
@@ -463,7 +469,7 @@ int main(int argc, char **argv) {
            atomic_load(&extracts_ok), atomic_load(&extracts_empty), atomic_load(&runs_empty),
            atomic_load(&unexpected));
     int failed = atomic_load(&unexpected) > 0 || atomic_load(&reruns) != cancelled;
-    if (cfg.jobs > ROUND && rss_at_50 > 0 && rss_at_end > 0) {
+    if (judges_growth() && rss_at_50 > 0 && rss_at_end > 0) {
         double growth = (double)rss_at_end / (double)rss_at_50 - 1.0;
         double peak_growth = (double)peak_end / (double)peak_rss_at_50 - 1.0;
         printf("soak: peak RSS %ld KiB after job %d, %ld KiB after the last (%+.1f %%); RSS between "

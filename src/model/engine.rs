@@ -713,6 +713,14 @@ mod tests {
             .collect()
     }
 
+    /// 1 where `inside` holds for a point, 0 elsewhere: F labels for the probe points.
+    fn labels_where(points: &[Vec3], inside: impl Fn(&Vec3) -> bool) -> Vec<f32> {
+        points
+            .iter()
+            .map(|p| f32::from(u8::from(inside(p))))
+            .collect()
+    }
+
     /// Two TTT-style steps of `engine` on the probe points scaled by `scale`, with the given F
     /// labels.
     fn ttt_steps(engine: &mut Engine, fractured: &[f32], scale: f32) -> Vec<LossReport> {
@@ -744,10 +752,7 @@ mod tests {
     fn an_evaluator_keeps_what_was_trained_and_drops_the_optimizer_states() {
         let (model, latents) = trained_tiny();
         let points = probe_points();
-        let labels: Vec<f32> = points
-            .iter()
-            .map(|p| f32::from(u8::from(p.y < 0.1)))
-            .collect();
+        let labels = labels_where(&points, |p| p.y < 0.1);
         for kernel in [Kernel::Burn, Kernel::Fused] {
             let mut engine = Engine::new(model, &latents[..1], kernel, GradientScope::All).unwrap();
             let fresh = engine.optimizer_states().unwrap();
@@ -787,10 +792,7 @@ mod tests {
     fn a_snapshot_puts_back_what_the_steps_changed_on_both_kernels() {
         let (model, latents) = trained_tiny();
         let points = probe_points();
-        let labels: Vec<f32> = points
-            .iter()
-            .map(|p| f32::from(u8::from(p.x < 0.0)))
-            .collect();
+        let labels = labels_where(&points, |p| p.x < 0.0);
         for kernel in [Kernel::Burn, Kernel::Fused] {
             let mut engine = Engine::new(model, &latents[..1], kernel, GradientScope::All).unwrap();
             assert_eq!(engine.is_fused(), kernel == Kernel::Fused);
@@ -822,10 +824,7 @@ mod tests {
     fn a_non_finite_loss_changes_nothing_on_both_kernels() {
         let (model, latents) = trained_tiny();
         let points = probe_points();
-        let labels: Vec<f32> = points
-            .iter()
-            .map(|p| f32::from(u8::from(p.x < 0.0)))
-            .collect();
+        let labels = labels_where(&points, |p| p.x < 0.0);
         // Codes at the edge of f32 overflow the activations (∞ − ∞ in the second layer): the
         // loss is not finite, and a step must leave everything as it was.
         let huge = Latents {
