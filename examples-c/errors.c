@@ -147,6 +147,8 @@ static void options_errors(void) {
     EXPECT(shapemend_options_set_float(o, SHAPEMEND_OPT_CLEARANCE, INFINITY), SHAPEMEND_ERR_INVALID_ARGUMENT);
     EXPECT(shapemend_options_set_float(o, SHAPEMEND_OPT_INFER_LEARNING_RATE, 0.0), SHAPEMEND_ERR_INVALID_ARGUMENT);
     EXPECT(shapemend_options_set_float(o, SHAPEMEND_OPT_TTT_LEARNING_RATE, -NAN), SHAPEMEND_ERR_INVALID_ARGUMENT);
+    EXPECT(shapemend_options_set_float(o, SHAPEMEND_OPT_JOIN_SKIN_DEPTH, NAN), SHAPEMEND_ERR_INVALID_ARGUMENT);
+    EXPECT(shapemend_options_set_float(o, SHAPEMEND_OPT_JOIN_SKIN_DEPTH + 1, 0.05), SHAPEMEND_ERR_INVALID_ARGUMENT);
     /* And the valid ones. */
     EXPECT(shapemend_options_set_int(o, SHAPEMEND_OPT_THREADS, 0), SHAPEMEND_OK);
     EXPECT(shapemend_options_set_int(o, SHAPEMEND_OPT_SEED, -1), SHAPEMEND_OK);
@@ -154,6 +156,8 @@ static void options_errors(void) {
     EXPECT(shapemend_options_set_int(o, SHAPEMEND_OPT_TTT_ITERATIONS, 0), SHAPEMEND_OK);
     EXPECT(shapemend_options_set_float(o, SHAPEMEND_OPT_CLEARANCE, -0.2), SHAPEMEND_OK);
     EXPECT(shapemend_options_set_float(o, SHAPEMEND_OPT_TTT_ALPHA, 0.0), SHAPEMEND_OK);
+    EXPECT(shapemend_options_set_float(o, SHAPEMEND_OPT_JOIN_SKIN_DEPTH, 0.05), SHAPEMEND_OK);
+    EXPECT(shapemend_options_set_float(o, SHAPEMEND_OPT_JOIN_SKIN_DEPTH, -1.0), SHAPEMEND_OK);
     shapemend_options_free(o);
 }
 

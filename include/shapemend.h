@@ -152,6 +152,13 @@
 #define SHAPEMEND_OPT_TTT_LEARNING_RATE 103
 
 /*
+ Float option (extension): depth of the join's cut of the completion's overshoot over F's
+ skin, in units of the fractured part's longest side; negative (default) follows the model
+ file's recommendation for its class, 0 cuts nothing beyond the sliver.
+ */
+#define SHAPEMEND_OPT_JOIN_SKIN_DEPTH 104
+
+/*
  Progress stage: sampling the fractured input.
  */
 #define SHAPEMEND_STAGE_SAMPLING 0
@@ -458,7 +465,7 @@ shapemend_status shapemend_options_new(struct shapemend_options **out);
 shapemend_status shapemend_options_set_int(struct shapemend_options *o, uint32_t key, int64_t value);
 
 /*
- Sets a float option (`SHAPEMEND_OPT_TTT_ALPHA` .. `_TTT_LEARNING_RATE`); an integer or
+ Sets a float option (`SHAPEMEND_OPT_TTT_ALPHA` .. `_JOIN_SKIN_DEPTH`); an integer or
  unknown key, NaN, ±∞ or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT`, nothing
  changed.
  */

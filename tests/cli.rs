@@ -138,6 +138,60 @@ fn bad_input_gives_a_message_not_a_crash() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// `shapemend model` shows a header and writes a copy with another recommended skin cut; an
+/// unusable depth is refused with a message and nothing is written.
+#[test]
+fn a_model_shows_its_header_and_takes_a_recommendation() {
+    let dir = scratch("model");
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/models/mug.smm");
+    let header = |path: &str| -> serde_json::Value {
+        serde_json::from_slice(&shapemend(&["model", path]).stdout).expect("the header is JSON")
+    };
+    let mug = header(shipped);
+    assert_eq!(mug["class_name"], "mug");
+    assert!(mug.get("restore_defaults").is_none(), "{mug}");
+    let cut = dir.join("cut.smm");
+    shapemend(&[
+        "model",
+        shipped,
+        "--join-skin-depth",
+        "0.05",
+        "--out",
+        s(&cut),
+    ]);
+    let recommended = header(s(&cut))["restore_defaults"]["join_skin_depth"]
+        .as_f64()
+        .unwrap();
+    assert!((recommended - 0.05).abs() < 1e-6, "{recommended}");
+    let plain = dir.join("plain.smm");
+    shapemend(&[
+        "model",
+        s(&cut),
+        "--join-skin-depth",
+        "0",
+        "--out",
+        s(&plain),
+    ]);
+    assert!(header(s(&plain)).get("restore_defaults").is_none());
+    let refused = dir.join("refused.smm");
+    let out = Command::new(env!("CARGO_BIN_EXE_shapemend"))
+        .args([
+            "model",
+            shipped,
+            "--join-skin-depth",
+            "-1",
+            "--out",
+            s(&refused),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("finite and positive"), "{stderr}");
+    assert!(!refused.exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// The main job at a small grid, in millimetres: the restoration is one watertight piece that
 /// stays out of the fractured part, and (where PrusaSlicer is installed) slices to G-code.
 #[test]

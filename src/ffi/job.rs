@@ -122,7 +122,7 @@ impl shapemend_job {
             Arc::clone(&model.decoder),
             RestoreOptions {
                 threads: 0,
-                ..options
+                ..options.for_model(&model.restore_defaults)
             },
         );
         Ok(Self {
@@ -487,6 +487,59 @@ mod tests {
             SHAPEMEND_OK
         );
         job
+    }
+
+    /// A job follows the model file's recommended skin cut unless the options choose one.
+    #[test]
+    fn jobs_follow_the_models_recommendation_unless_the_options_choose() {
+        use crate::model::file::{ModelFile, RestoreDefaults};
+        use crate::restore::join::SkinDepth;
+        let recommending =
+            ModelFile::load_from_bytes(tiny_model_bytes(), &burn::tensor::Device::flex())
+                .unwrap()
+                .with_restore_defaults(RestoreDefaults {
+                    join_skin_depth: Some(0.05),
+                })
+                .unwrap()
+                .save_to_bytes()
+                .unwrap();
+        let load = |bytes: &[u8]| {
+            let mut model = null_mut();
+            assert_eq!(
+                unsafe {
+                    shapemend_model_load_from_memory(bytes.as_ptr(), bytes.len(), &mut model)
+                },
+                SHAPEMEND_OK
+            );
+            model
+        };
+        let (table, plain) = (load(&recommending), load(tiny_model_bytes()));
+        let chosen = quick_options(1, 0);
+        assert_eq!(
+            unsafe { shapemend_options_set_float(chosen, SHAPEMEND_OPT_JOIN_SKIN_DEPTH, 0.0) },
+            SHAPEMEND_OK
+        );
+        for (model, options, want) in [
+            (table, null(), SkinDepth::Depth(0.05)),
+            (plain, null(), SkinDepth::Off),
+            (table, chosen.cast_const(), SkinDepth::Off),
+        ] {
+            let job = new_job(model, options);
+            let depth = unsafe { &*job }
+                .engine
+                .lock()
+                .unwrap()
+                .options()
+                .join
+                .skin_depth;
+            assert_eq!(depth, want);
+            unsafe { shapemend_job_free(job) };
+        }
+        unsafe {
+            shapemend_options_free(chosen);
+            shapemend_model_free(table);
+            shapemend_model_free(plain);
+        }
     }
 
     /// Occupancy samples of a sphere of radius 0.33 cut by the plane x = `cut` (the tiny

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use burn::prelude::Device;
 
 use crate::model::decoder::ShapeDecoder;
-use crate::model::file::ModelFile;
+use crate::model::file::{ModelFile, RestoreDefaults};
 
 use super::guard::{c_path, check_out, guard, guard_void, write_out};
 use super::status::{FfiError, SHAPEMEND_ERR_IO, SHAPEMEND_ERR_OUT_OF_MEMORY, shapemend_status};
@@ -27,6 +27,8 @@ const _: () = {
 #[allow(non_camel_case_types)]
 pub struct shapemend_model {
     pub(crate) decoder: Arc<ShapeDecoder>,
+    /// The restore settings the file recommends, applied to each job's options.
+    pub(crate) restore_defaults: RestoreDefaults,
     class_name: CString,
 }
 
@@ -38,6 +40,7 @@ impl shapemend_model {
         let name = name.split(|&b| b == 0).next().unwrap_or_default();
         let class_name = CString::new(name).unwrap_or_default();
         Self {
+            restore_defaults: file.header().restore_defaults,
             decoder: Arc::new(file.into_decoder()),
             class_name,
         }

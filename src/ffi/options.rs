@@ -7,6 +7,7 @@
 //! halfway through.
 
 use crate::geometry::UpAxis;
+use crate::restore::join::SkinDepth;
 use crate::restore::options::{
     MAX_GRID_RESOLUTION, MAX_ITERATIONS, MAX_POINTS_PER_ITERATION, MAX_SAMPLE_COUNT, MAX_THREADS,
     MIN_GRID_RESOLUTION, RestoreOptions,
@@ -53,6 +54,10 @@ pub const SHAPEMEND_OPT_CLEARANCE: u32 = 101;
 pub const SHAPEMEND_OPT_INFER_LEARNING_RATE: u32 = 102;
 /// Float option: peak learning rate of test-time training (finite, > 0, at most 10).
 pub const SHAPEMEND_OPT_TTT_LEARNING_RATE: u32 = 103;
+/// Float option (extension): depth of the join's cut of the completion's overshoot over F's
+/// skin, in units of the fractured part's longest side; negative (default) follows the model
+/// file's recommendation for its class, 0 cuts nothing beyond the sliver.
+pub const SHAPEMEND_OPT_JOIN_SKIN_DEPTH: u32 = 104;
 
 // The ranges are RestoreOptions::validate's (the one validator); the option docs above, and so
 // the header, name their numbers.
@@ -161,6 +166,16 @@ impl shapemend_options {
             SHAPEMEND_OPT_CLEARANCE => o.clearance = single("CLEARANCE")?,
             SHAPEMEND_OPT_INFER_LEARNING_RATE => o.infer_learning_rate = value,
             SHAPEMEND_OPT_TTT_LEARNING_RATE => o.ttt_learning_rate = value,
+            SHAPEMEND_OPT_JOIN_SKIN_DEPTH => {
+                let depth = single("JOIN_SKIN_DEPTH")?;
+                o.join.skin_depth = if depth < 0.0 {
+                    SkinDepth::Model
+                } else if depth == 0.0 {
+                    SkinDepth::Off
+                } else {
+                    SkinDepth::Depth(depth)
+                }
+            }
             key if int_key(key) => {
                 return Err(FfiError::invalid(format!(
                     "option {key} takes an integer: use shapemend_options_set_int"
@@ -177,7 +192,7 @@ fn int_key(key: u32) -> bool {
 }
 
 fn float_key(key: u32) -> bool {
-    (SHAPEMEND_OPT_TTT_ALPHA..=SHAPEMEND_OPT_TTT_LEARNING_RATE).contains(&key)
+    (SHAPEMEND_OPT_TTT_ALPHA..=SHAPEMEND_OPT_JOIN_SKIN_DEPTH).contains(&key)
 }
 
 /// Creates options holding the defaults: the interactive CPU settings (docs/C_API.md §5).
@@ -209,7 +224,7 @@ pub unsafe extern "C" fn shapemend_options_set_int(
     })
 }
 
-/// Sets a float option (`SHAPEMEND_OPT_TTT_ALPHA` .. `_TTT_LEARNING_RATE`); an integer or
+/// Sets a float option (`SHAPEMEND_OPT_TTT_ALPHA` .. `_JOIN_SKIN_DEPTH`); an integer or
 /// unknown key, NaN, ±∞ or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT`, nothing
 /// changed.
 #[unsafe(no_mangle)]
@@ -287,6 +302,7 @@ mod tests {
             (SHAPEMEND_OPT_CLEARANCE, -0.5),
             (SHAPEMEND_OPT_INFER_LEARNING_RATE, 1e-2),
             (SHAPEMEND_OPT_TTT_LEARNING_RATE, 2e-3),
+            (SHAPEMEND_OPT_JOIN_SKIN_DEPTH, 0.0625),
         ] {
             assert_eq!(set_float(key, value), SHAPEMEND_OK, "key {key}");
         }
@@ -305,11 +321,19 @@ mod tests {
             ttt_learning_rate: 2e-3,
             kernel: crate::model::fused::Kernel::Auto,
             join_fracture: false,
-            join: crate::restore::join::JoinConfig::default(),
+            join: crate::restore::join::JoinConfig {
+                skin_depth: SkinDepth::Depth(0.0625),
+                ..Default::default()
+            },
             keep_all_pieces: true,
             ttt_early_stop: false,
         };
         assert_eq!(unsafe { &*o }.options, want);
+        // 0 switches the cut off, a negative depth leaves it to the model again.
+        assert_eq!(set_float(SHAPEMEND_OPT_JOIN_SKIN_DEPTH, 0.0), SHAPEMEND_OK);
+        assert_eq!(unsafe { &*o }.options.join.skin_depth, SkinDepth::Off);
+        assert_eq!(set_float(SHAPEMEND_OPT_JOIN_SKIN_DEPTH, -1.0), SHAPEMEND_OK);
+        assert_eq!(unsafe { &*o }.options.join.skin_depth, SkinDepth::Model);
         unsafe { shapemend_options_free(o) };
     }
 
@@ -358,7 +382,9 @@ mod tests {
             (SHAPEMEND_OPT_TTT_LEARNING_RATE, MAX_LEARNING_RATE * 2.0),
             (SHAPEMEND_OPT_THREADS, 1.0),
             (SHAPEMEND_OPT_SEED, 1.0),
-            (104, 1.0),
+            (SHAPEMEND_OPT_JOIN_SKIN_DEPTH, f64::NAN),
+            (SHAPEMEND_OPT_JOIN_SKIN_DEPTH, 1e300),
+            (105, 1.0),
         ] {
             assert_eq!(
                 set_float(key, value),

@@ -100,6 +100,35 @@ pub struct TrainingSummary {
     pub seed: u64,
 }
 
+/// Restore settings the model recommends for its class, chosen by measurement when it was
+/// trained; a restore follows them unless the caller sets the setting. Files without them
+/// (every file before they existed) recommend nothing, and restore with the built-in defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct RestoreDefaults {
+    /// Depth (model units) of the join's cut of the completion's overshoot over F's skin
+    /// (docs/METHOD.md §8); `None`: no cut beyond the sliver.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub join_skin_depth: Option<f32>,
+}
+
+impl RestoreDefaults {
+    /// True when nothing is recommended.
+    pub fn is_empty(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The recommendations if every value is usable (a depth finite and positive), else a
+    /// message naming the bad one.
+    pub fn check(&self) -> Result<(), String> {
+        match self.join_skin_depth {
+            Some(depth) if !(depth.is_finite() && depth > 0.0) => Err(format!(
+                "recommended join skin depth must be finite and positive, not {depth}"
+            )),
+            _ => Ok(()),
+        }
+    }
+}
+
 /// The JSON header of a model file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelHeader {
@@ -118,6 +147,9 @@ pub struct ModelHeader {
     pub parameter_count: usize,
     /// The program that wrote the file, e.g. "shapemend 0.1.0".
     pub tool_version: String,
+    /// Restore settings recommended for this model (absent in older files: none).
+    #[serde(default, skip_serializing_if = "RestoreDefaults::is_empty")]
+    pub restore_defaults: RestoreDefaults,
 }
 
 /// A trained model as stored: header and networks. Immutable once built, and `Send + Sync`, so
@@ -146,8 +178,20 @@ impl ModelFile {
             training,
             parameter_count: decoder.parameter_count(),
             tool_version: concat!("shapemend ", env!("CARGO_PKG_VERSION")).to_string(),
+            restore_defaults: RestoreDefaults::default(),
         };
         Self { header, decoder }
+    }
+
+    /// The same model recommending `defaults` to restores; fails (naming the value) when a
+    /// recommendation is unusable.
+    pub fn with_restore_defaults(
+        mut self,
+        defaults: RestoreDefaults,
+    ) -> Result<Self, ModelFileError> {
+        defaults.check().map_err(ModelFileError::Format)?;
+        self.header.restore_defaults = defaults;
+        Ok(self)
     }
 
     /// The header.
@@ -394,6 +438,10 @@ fn parse(bytes: &[u8]) -> Result<(ModelHeader, Vec<NamedTensor>), ModelFileError
             header.format_version
         )));
     }
+    header
+        .restore_defaults
+        .check()
+        .map_err(ModelFileError::Format)?;
     check_architecture_size(&header.architecture)?;
     header
         .architecture
@@ -613,6 +661,47 @@ mod tests {
             rewrite(&version),
             Err(ModelFileError::Incompatible(_))
         ));
+        // An unusable recommendation is damage, not another architecture (JSON has no NaN).
+        for depth in [-0.05, 0.0] {
+            let bad = |h: &mut ModelHeader| h.restore_defaults.join_skin_depth = Some(depth);
+            assert!(
+                matches!(rewrite(&bad), Err(ModelFileError::Format(_))),
+                "{depth}"
+            );
+        }
+    }
+
+    /// Files recommend restore settings only when told to; those that do keep them through a
+    /// save, and files written before the field existed read as recommending nothing.
+    #[test]
+    fn restore_recommendations_round_trip_and_default_to_none() {
+        let plain = model_file(&small_config());
+        assert!(plain.header().restore_defaults.is_empty());
+        let plain_bytes = plain.save_to_bytes().unwrap();
+        let header_json = |bytes: &[u8]| {
+            let length = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+            String::from_utf8(bytes[16..16 + length].to_vec()).unwrap()
+        };
+        assert!(!header_json(&plain_bytes).contains("restore_defaults"));
+        let recommends = RestoreDefaults {
+            join_skin_depth: Some(0.05),
+        };
+        let table = plain.with_restore_defaults(recommends).unwrap();
+        let bytes = table.save_to_bytes().unwrap();
+        assert!(header_json(&bytes).contains("\"join_skin_depth\":0.05"));
+        let loaded = ModelFile::load_from_bytes(&bytes, &device()).unwrap();
+        assert_eq!(loaded.header().restore_defaults, recommends);
+        assert_eq!(
+            ModelFile::load_from_bytes(&plain_bytes, &device())
+                .unwrap()
+                .header()
+                .restore_defaults,
+            RestoreDefaults::default()
+        );
+        let refused = model_file(&small_config()).with_restore_defaults(RestoreDefaults {
+            join_skin_depth: Some(f32::INFINITY),
+        });
+        assert!(matches!(refused, Err(ModelFileError::Format(_))));
     }
 
     #[test]

@@ -50,11 +50,47 @@ pub struct JoinConfig {
     /// Ĉ \ F but the slivers).
     pub break_margin: Option<f32>,
     /// Depth of the overshoot over F's skin that is cut along the skin's outward normal
-    /// (`None`: only the `sliver`). A triangle is fracture face only where Ĉ also reaches this
-    /// far past it, and Ĉ is cut up to this distance from a skin triangle inside the cone of
-    /// [`SKIN_CONE_COS`] around its outward normal: a true restoration meets F's skin only
-    /// sideways (it continues the surface), never on its outer side.
-    pub skin_depth: Option<f32>,
+    /// ([`SkinDepth::Off`]: only the `sliver`). A triangle is fracture face only where Ĉ also
+    /// reaches this far past it, and Ĉ is cut up to this distance from a skin triangle inside
+    /// the cone of [`SKIN_CONE_COS`] around its outward normal: a true restoration meets F's
+    /// skin only sideways (it continues the surface), never on its outer side.
+    pub skin_depth: SkinDepth,
+}
+
+/// The skin cut's depth: the model's recommendation, none, or a given depth.
+///
+/// The cut helps where a class's completion overshoots F's skin (a thin table top) and costs
+/// where the completion is right (mugs), so a model file records the depth chosen for its class
+/// by measurement ([`crate::model::file::RestoreDefaults`]) and this default follows it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum SkinDepth {
+    /// The depth the model file recommends (no cut when it recommends none), filled in by
+    /// [`crate::restore::options::RestoreOptions::for_model`]; a job on bare networks, which
+    /// carry no recommendation, does not cut.
+    #[default]
+    Model,
+    /// No cut beyond the sliver.
+    Off,
+    /// Cut to this depth, in model units (the fractured part's longest side is 1).
+    Depth(f32),
+}
+
+impl SkinDepth {
+    /// `Model` replaced by `recommended` (a depth, or `Off` for none); other values kept.
+    pub fn resolve(self, recommended: Option<f32>) -> Self {
+        match self {
+            Self::Model => recommended.map_or(Self::Off, Self::Depth),
+            chosen => chosen,
+        }
+    }
+
+    /// The depth that is cut, if any (`Model` unresolved cuts nothing).
+    pub fn depth(self) -> Option<f32> {
+        match self {
+            Self::Depth(depth) => Some(depth),
+            Self::Model | Self::Off => None,
+        }
+    }
 }
 
 /// Cosine of the half-angle (45°) of the cone around a skin triangle's outward normal in which
@@ -73,7 +109,7 @@ impl Default for JoinConfig {
             sliver: DEFAULT_SLIVER,
             ramp: DEFAULT_RAMP,
             break_margin: None,
-            skin_depth: None,
+            skin_depth: SkinDepth::Model,
         }
     }
 }
@@ -107,6 +143,8 @@ pub struct FractureJoin {
     /// Per triangle: its outward unit normal (zero for a degenerate triangle).
     outward: Vec<Vec3>,
     config: JoinConfig,
+    /// The skin cut's depth (finite and positive), if it cuts.
+    skin_depth: Option<f32>,
 }
 
 impl FractureJoin {
@@ -124,8 +162,12 @@ impl FractureJoin {
             sliver: positive(config.sliver, defaults.sliver),
             ramp: positive(config.ramp, defaults.ramp),
             break_margin: config.break_margin.filter(|m| m.is_finite()),
-            skin_depth: config.skin_depth.filter(|d| d.is_finite() && *d > 0.0),
+            skin_depth: config.skin_depth,
         };
+        let skin_depth = config
+            .skin_depth
+            .depth()
+            .filter(|d| d.is_finite() && *d > 0.0);
         let triangles = fractured.triangles();
         // The outer side of a triangle is found by the inside test, not its winding order,
         // because users' meshes are not always consistently oriented.
@@ -158,7 +200,7 @@ impl FractureJoin {
                 n.is_some() && c >= 0.5 && break_gate(b, config.break_margin) >= 0.5
             })
             .collect();
-        if let Some(depth) = config.skin_depth.filter(|&d| d > config.sliver) {
+        if let Some(depth) = skin_depth.filter(|&d| d > config.sliver) {
             let (deep, _) = networks(&probes_at(depth));
             for (face, &c) in fracture_face.iter_mut().zip(&deep) {
                 *face &= c >= 0.5;
@@ -173,6 +215,7 @@ impl FractureJoin {
             fracture_face,
             outward,
             config,
+            skin_depth,
         }
     }
 
@@ -227,7 +270,7 @@ impl FractureJoin {
                 let mut value = c.min(ramp(distance));
                 if !self.fracture_face[triangle] {
                     value = value.min(ramp(distance - self.config.sliver));
-                    if let Some(depth) = self.config.skin_depth {
+                    if let Some(depth) = self.skin_depth {
                         let along = (p - closest).dot(self.outward[triangle]);
                         if along >= SKIN_CONE_COS * distance {
                             value = value.min(ramp(distance - depth));

@@ -5,9 +5,10 @@ use thiserror::Error;
 
 use super::extract::{ExtractConfig, MAX_RESOLUTION};
 use super::fit::FitConfig;
-use super::join::JoinConfig;
+use super::join::{JoinConfig, SkinDepth};
 use super::ttt::TttConfig;
 use crate::geometry::UpAxis;
+use crate::model::file::RestoreDefaults;
 use crate::model::fused::Kernel;
 
 /// Largest accepted [`RestoreOptions::threads`].
@@ -213,12 +214,22 @@ impl RestoreOptions {
         if join.break_margin.is_some_and(|m| !m.is_finite()) {
             return Err(InvalidOptions("join break margin must be finite".into()));
         }
-        if join.skin_depth.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
-            return Err(InvalidOptions(
-                "join skin depth must be finite and positive".into(),
-            ));
+        if let SkinDepth::Depth(depth) = join.skin_depth
+            && !(depth.is_finite() && depth > 0.0)
+        {
+            return Err(InvalidOptions(format!(
+                "join skin depth must be finite and positive, not {depth}"
+            )));
         }
         Ok(())
+    }
+
+    /// These options with the model's recommendations filled in where they are left to the
+    /// model ([`SkinDepth::Model`]); what the caller chose stays.
+    pub fn for_model(&self, recommended: &RestoreDefaults) -> Self {
+        let mut options = self.clone();
+        options.join.skin_depth = options.join.skin_depth.resolve(recommended.join_skin_depth);
+        options
     }
 }
 
@@ -270,10 +281,59 @@ mod tests {
                 },
                 ..Default::default()
             },
+            RestoreOptions {
+                join: JoinConfig {
+                    skin_depth: SkinDepth::Depth(0.0),
+                    ..JoinConfig::default()
+                },
+                ..Default::default()
+            },
         ];
         for options in bad {
             let error = options.validate().unwrap_err();
             assert!(error.0.contains("must"), "{error}");
         }
+    }
+
+    #[test]
+    fn the_model_fills_in_only_what_is_left_to_it() {
+        let recommends = |depth| RestoreDefaults {
+            join_skin_depth: depth,
+        };
+        let with = |skin_depth| RestoreOptions {
+            join: JoinConfig {
+                skin_depth,
+                ..JoinConfig::default()
+            },
+            ..Default::default()
+        };
+        let resolved = |options: RestoreOptions, depth| options.for_model(&recommends(depth));
+        assert_eq!(RestoreOptions::default().join.skin_depth, SkinDepth::Model);
+        assert_eq!(
+            resolved(with(SkinDepth::Model), Some(0.05)).join.skin_depth,
+            SkinDepth::Depth(0.05)
+        );
+        assert_eq!(
+            resolved(with(SkinDepth::Model), None).join.skin_depth,
+            SkinDepth::Off
+        );
+        assert_eq!(
+            resolved(with(SkinDepth::Off), Some(0.05)).join.skin_depth,
+            SkinDepth::Off
+        );
+        assert_eq!(
+            resolved(with(SkinDepth::Depth(0.1)), Some(0.05))
+                .join
+                .skin_depth,
+            SkinDepth::Depth(0.1)
+        );
+        let others = resolved(with(SkinDepth::Model), Some(0.05));
+        assert_eq!(
+            RestoreOptions {
+                join: JoinConfig::default(),
+                ..others
+            },
+            RestoreOptions::default()
+        );
     }
 }

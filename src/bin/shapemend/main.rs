@@ -36,10 +36,10 @@ use shapemend::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, chamfer, join_report
 use shapemend::geometry::transform::UpAxis;
 use shapemend::model::decoder::{PRESET_NAMES, Part, ShapeDecoder, ShapeDecoderConfig};
 use shapemend::model::device::device_by_name;
-use shapemend::model::file::ModelFile;
+use shapemend::model::file::{ModelFile, RestoreDefaults};
 use shapemend::model::fused::Kernel;
 use shapemend::restore::job::{Progress, RestoreJob, RestoreOptions, Stage};
-use shapemend::restore::join::JoinConfig;
+use shapemend::restore::join::{JoinConfig, SkinDepth};
 use shapemend::seed::mix_seed;
 use shapemend::train::{TrainConfig, TrainHooks, TrainProgress, TrainRecipe, validation_score};
 
@@ -266,6 +266,10 @@ enum Command {
         /// on the CPU), burn or fused. `--resume` needs the kernel that wrote the checkpoint.
         #[arg(long, default_value = "auto")]
         kernel: Kernel,
+        /// Record this depth of the join's skin cut in the model file as its recommendation to
+        /// restores (see `restore --join-skin-depth`); default: none.
+        #[arg(long)]
+        join_skin_depth: Option<f32>,
         /// Output model file (.smm).
         #[arg(long)]
         out: PathBuf,
@@ -337,7 +341,8 @@ enum Command {
         #[arg(long, default_value_t = shapemend::restore::join::DEFAULT_SLIVER)]
         join_sliver: f32,
         /// Also cut the completion's overshoot up to this depth (model units) along the
-        /// outward normal of F's skin (see docs/METHOD.md §8); default: the sliver only.
+        /// outward normal of F's skin (see docs/METHOD.md §8); 0: the sliver only; default: the
+        /// depth the model file recommends for its class (`shapemend model FILE` shows it).
         #[arg(long)]
         join_skin_depth: Option<f32>,
         /// Run every test-time training step instead of stopping when the loss on held-back
@@ -397,7 +402,7 @@ enum Command {
         #[arg(long)]
         join_margin: Option<f32>,
         /// Cut the completion's overshoot over F's skin up to this depth (see `restore
-        /// --join-skin-depth`).
+        /// --join-skin-depth`; 0: no cut; default: each model file's recommendation).
         #[arg(long)]
         join_skin_depth: Option<f32>,
         /// Also score ours w/o and w/ TTT with the join's skin cut at this depth, on the same
@@ -449,6 +454,18 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Show a model file's header as JSON (architecture, class, training, recommended restore
+    /// settings), or write a copy that recommends other restore settings.
+    Model {
+        /// Model file (.smm).
+        file: PathBuf,
+        /// Recommend this depth of the join's skin cut to restores (0: none).
+        #[arg(long, requires = "out", allow_negative_numbers = true)]
+        join_skin_depth: Option<f32>,
+        /// Write the changed model here (may be FILE itself).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Chamfer distance and normal consistency of two meshes, as one JSON object.
     Chamfer {
         /// First mesh.
@@ -462,6 +479,15 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+}
+
+/// The skin cut a `--join-skin-depth` flag asks for: absent leaves it to the model, 0 is none.
+fn skin_depth_choice(flag: Option<f32>) -> SkinDepth {
+    match flag {
+        None => SkinDepth::Model,
+        Some(0.0) => SkinDepth::Off,
+        Some(depth) => SkinDepth::Depth(depth),
+    }
 }
 
 /// Parses `A..B` into an ordered pair of fractions in [0, 1].
@@ -532,6 +558,17 @@ fn main() -> ExitCode {
 
 type CliResult = Result<(), Box<dyn std::error::Error>>;
 
+/// Writes `json` and a newline to stdout; a reader that closed the pipe early (`| head`) is not
+/// an error.
+fn print_json(json: &str) -> CliResult {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{json}").and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
+}
+
 fn run(command: Command) -> CliResult {
     match command {
         Command::Generate {
@@ -583,8 +620,13 @@ fn run(command: Command) -> CliResult {
             threads,
             device,
             kernel,
+            join_skin_depth,
             out,
         } => {
+            let recommended = RestoreDefaults {
+                join_skin_depth: join_skin_depth.filter(|&d| d != 0.0),
+            };
+            recommended.check()?;
             let procedural = ShapeClass::from_name(&class).ok();
             let shapes = shapes.unwrap_or(if meshes.is_some() {
                 0
@@ -639,7 +681,16 @@ fn run(command: Command) -> CliResult {
             if resume && config.checkpoint_path.is_none() {
                 return Err("--resume needs --checkpoint".into());
             }
-            train(&data, &preset, no_break, &config, resume, &device, &out)
+            train(
+                &data,
+                &preset,
+                no_break,
+                &config,
+                resume,
+                &device,
+                recommended,
+                &out,
+            )
         }
         Command::Restore {
             model,
@@ -689,7 +740,7 @@ fn run(command: Command) -> CliResult {
                 join: JoinConfig {
                     sliver: join_sliver,
                     break_margin: join_margin.filter(|m| m.is_finite()),
-                    skin_depth: join_skin_depth,
+                    skin_depth: skin_depth_choice(join_skin_depth),
                     ..JoinConfig::default()
                 },
                 ttt_early_stop: !no_ttt_stop,
@@ -758,7 +809,7 @@ fn run(command: Command) -> CliResult {
                 join_fracture: !no_join,
                 join: JoinConfig {
                     break_margin: join_margin.filter(|m| m.is_finite()),
-                    skin_depth: join_skin_depth,
+                    skin_depth: skin_depth_choice(join_skin_depth),
                     ..defaults.join
                 },
                 ..defaults
@@ -789,7 +840,7 @@ fn run(command: Command) -> CliResult {
             if let Some(depth) = compare_join_skin_depth {
                 let variant = RestoreOptions {
                     join: JoinConfig {
-                        skin_depth: Some(depth),
+                        skin_depth: skin_depth_choice(Some(depth)),
                         ..options.join
                     },
                     ..options.clone()
@@ -843,12 +894,11 @@ fn run(command: Command) -> CliResult {
                 ..DecoderBenchOptions::default()
             };
             let bench = bench_decoder(&architecture, &options)?;
-            if json {
-                println!("{}", serde_json::to_string(&bench)?);
+            print_json(&if json {
+                serde_json::to_string(&bench)?
             } else {
-                println!("{}", serde_json::to_string_pretty(&bench)?);
-            }
-            Ok(())
+                serde_json::to_string_pretty(&bench)?
+            })
         }
         Command::Bench {
             what:
@@ -861,7 +911,7 @@ fn run(command: Command) -> CliResult {
         } => {
             let runs = bench_restores(&model, &example, &variants)?;
             if json {
-                println!("{}", serde_json::to_string(&runs)?);
+                print_json(&serde_json::to_string(&runs)?)?;
             } else {
                 println!("{}", bench::restore::markdown_table(&runs));
             }
@@ -939,7 +989,23 @@ fn run(command: Command) -> CliResult {
                 samples,
                 seed,
             )?;
-            println!("{}", serde_json::to_string(&report)?);
+            print_json(&serde_json::to_string(&report)?)
+        }
+        Command::Model {
+            file,
+            join_skin_depth,
+            out,
+        } => {
+            let model = ModelFile::load(&file, &burn::prelude::Device::flex())?;
+            let Some(out) = out else {
+                return print_json(&serde_json::to_string_pretty(model.header())?);
+            };
+            let mut recommended = model.header().restore_defaults;
+            if let Some(depth) = join_skin_depth {
+                recommended.join_skin_depth = (depth != 0.0).then_some(depth);
+            }
+            model.with_restore_defaults(recommended)?.save(&out)?;
+            println!("wrote {}", out.display());
             Ok(())
         }
         Command::Chamfer {
@@ -949,8 +1015,7 @@ fn run(command: Command) -> CliResult {
             seed,
         } => {
             let report = chamfer(&read_mesh(&a)?, &read_mesh(&b)?, samples, seed)?;
-            println!("{}", serde_json::to_string(&report)?);
-            Ok(())
+            print_json(&serde_json::to_string(&report)?)
         }
     }
 }
@@ -1271,6 +1336,7 @@ fn make_shapes(
     Ok(shapes)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn train(
     data: &TrainData,
     preset: &str,
@@ -1278,6 +1344,7 @@ fn train(
     config: &TrainConfig,
     resume: bool,
     device: &Device,
+    recommended: RestoreDefaults,
     out: &Path,
 ) -> CliResult {
     let architecture = preset_by_name(preset)?;
@@ -1377,7 +1444,8 @@ fn train(
         data.class.as_str(),
         "fractured-bbox-longest-side-1-y-up",
         outcome.summary,
-    );
+    )
+    .with_restore_defaults(recommended)?;
     file.save(out)?;
     println!(
         "trained {} ({preset}, {} parameters) on {} shapes for {} epochs in {:.0} s; kept epoch {}{}; wrote {}",
@@ -1466,6 +1534,7 @@ fn restore(
     options.validate()?;
     let model = ModelFile::load(model_path, device)?;
     let fractured = read_mesh(fractured_path)?;
+    let options = options.for_model(&model.header().restore_defaults);
     let mut job = RestoreJob::new(model.decoder(), options);
     job.set_fractured_mesh(&fractured)?;
     let mut bar: Option<(Stage, ProgressBar)> = None;

@@ -47,12 +47,12 @@ impl ModelMethod {
         PathBuf::from(self.model.replace(CLASS_PLACEHOLDER, class.name()))
     }
 
-    /// The options a restore runs with.
-    fn effective_options(&self) -> RestoreOptions {
+    /// The options a restore with `file` runs with (its recommendations filled in).
+    fn effective_options(&self, file: &ModelFile) -> RestoreOptions {
         let options = RestoreOptions {
             up_axis: UpAxis::Y,
             clearance: 0.0,
-            ..self.options.clone()
+            ..self.options.for_model(&file.header().restore_defaults)
         };
         match self.kind {
             ModelKind::Baseline => without_ttt(&options),
@@ -346,10 +346,11 @@ fn check_model(
 /// One line on what a method runs: the model and the options that matter for the numbers.
 fn describe(path: &std::path::Path, file: &ModelFile, spec: &ModelMethod) -> String {
     let header = file.header();
-    let options = spec.effective_options();
+    let options = spec.effective_options(file);
     format!(
         "{} ({} parameters, {}, trained {} epochs on {} shapes); fit {} iterations, \
-         test-time training {} steps, {} points per step, {} samples of F, grid {}, seed {}",
+         test-time training {} steps, {} points per step, {} samples of F, grid {}, seed {}, \
+         skin cut {}",
         path.display(),
         header.parameter_count,
         if header.architecture.break_.is_some() {
@@ -365,6 +366,11 @@ fn describe(path: &std::path::Path, file: &ModelFile, spec: &ModelMethod) -> Str
         options.sample_count,
         options.grid_resolution,
         options.seed,
+        options
+            .join
+            .skin_depth
+            .depth()
+            .map_or_else(|| "none".to_string(), |d| d.to_string()),
     )
 }
 
@@ -377,7 +383,7 @@ impl PreparedMethods {
     /// Puts method `index` into a job with other methods it can share a latent fit with, or a
     /// new one; returns the group.
     fn join_group(&mut self, index: usize, label: &str, model: usize, spec: &ModelMethod) -> usize {
-        let options = spec.effective_options();
+        let options = spec.effective_options(&self.models[model]);
         let trains = options.ttt_iterations > 0;
         let shareable = |group: &Group| {
             group.kind == ModelKind::Networks

@@ -13,7 +13,7 @@ use shapemend::data::dataset::TEST_SEED_OFFSET;
 use shapemend::model::decoder::ShapeDecoderConfig;
 use shapemend::model::file::{LossSummary, ModelFile, TrainingSummary};
 use shapemend::restore::job::Stage;
-use shapemend::restore::join::JoinConfig;
+use shapemend::restore::join::{JoinConfig, SkinDepth};
 use shapemend::train::test_support::{sphere_shapes, tiny_config, trained_tiny};
 use shapemend::train::{TrainHooks, train};
 
@@ -344,7 +344,7 @@ fn a_join_variant_shares_the_fit_and_the_test_time_training_of_ours() {
     let options = quick_options();
     let variant = RestoreOptions {
         join: JoinConfig {
-            skin_depth: Some(0.05),
+            skin_depth: SkinDepth::Depth(0.05),
             ..options.join
         },
         ..options.clone()
