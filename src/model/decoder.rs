@@ -307,7 +307,15 @@ pub struct ShapeDecoderConfig {
 }
 
 /// Names accepted by [`ShapeDecoderConfig::preset`].
-pub const PRESET_NAMES: [&str; 6] = ["paper", "deepmend", "cpu", "cpu-wide", "tiny", "deepsdf"];
+pub const PRESET_NAMES: [&str; 7] = [
+    "paper",
+    "deepmend",
+    "deepmend-cpu",
+    "cpu",
+    "cpu-wide",
+    "tiny",
+    "deepsdf",
+];
 
 impl ShapeDecoderConfig {
     /// The paper's model (GPU scale): z 200/200, f 8×512 with a Concat skip at layer 4 (layer 4
@@ -325,6 +333,19 @@ impl ShapeDecoderConfig {
         Self {
             complete: DecoderConfig::plain(128, 512, 8).with_skip(4, SkipStyle::Replace),
             break_: Some(DecoderConfig::plain(64, 512, 5)),
+        }
+    }
+
+    /// DeepMend's layout and latent sizes at the shipped CPU model's size, the evaluation's
+    /// DeepMend column trained with our budget: z 128/64, f 6×136 with a Replace skip at layer
+    /// 3, g 3×136, no dropout; 141,044 parameters (the `cpu` preset's 138,236 + 2 %; a Replace
+    /// skip needs a width above z_C + 3, and g loses a layer to keep the count).
+    pub fn deepmend_cpu() -> Self {
+        Self {
+            complete: DecoderConfig::plain(128, 136, 6)
+                .with_skip(3, SkipStyle::Replace)
+                .with_dropout(0.0),
+            break_: Some(DecoderConfig::plain(64, 136, 3).with_dropout(0.0)),
         }
     }
 
@@ -375,6 +396,7 @@ impl ShapeDecoderConfig {
         match name {
             "paper" => Some(Self::paper()),
             "deepmend" => Some(Self::deepmend()),
+            "deepmend-cpu" => Some(Self::deepmend_cpu()),
             "cpu" => Some(Self::cpu()),
             "cpu-wide" => Some(Self::cpu_wide()),
             "tiny" => Some(Self::tiny()),
@@ -1214,12 +1236,22 @@ mod tests {
         assert_eq!(deepmend.parameter_count(), 2_931_964);
         assert_eq!(deepmend.complete.layer_dims()[3].outputs, 381);
         assert_eq!(deepmend.complete.layer_dims()[4].inputs, 512);
+        let small = ShapeDecoderConfig::deepmend_cpu();
+        assert_eq!(small.parameter_count(), 141_044);
+        assert_eq!(ShapeDecoderConfig::cpu().parameter_count(), 138_236);
     }
 
     #[test]
     fn built_networks_have_the_configured_parameter_count() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        for name in ["deepmend", "cpu", "cpu-wide", "tiny", "deepsdf"] {
+        for name in [
+            "deepmend",
+            "deepmend-cpu",
+            "cpu",
+            "cpu-wide",
+            "tiny",
+            "deepsdf",
+        ] {
             let config = ShapeDecoderConfig::preset(name).unwrap();
             let model = config.init(&device(), &mut rng).unwrap();
             assert_eq!(model.parameter_count(), config.parameter_count(), "{name}");
