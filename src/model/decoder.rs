@@ -337,15 +337,16 @@ impl ShapeDecoderConfig {
     }
 
     /// DeepMend's layout and latent sizes at the shipped CPU model's size, the evaluation's
-    /// DeepMend column trained with our budget: z 128/64, f 6×136 with a Replace skip at layer
-    /// 3, g 3×136, no dropout; 141,044 parameters (the `cpu` preset's 138,236 + 2 %; a Replace
-    /// skip needs a width above z_C + 3, and g loses a layer to keep the count).
+    /// DeepMend column trained with our budget: z 128/64, f 4×178 with a Replace skip at layer
+    /// 2, g 3×128, no dropout; 138,634 parameters (the `cpu` preset's 138,236 + 0.3 %). A
+    /// Replace skip needs a width above z_C + 3 = 131; this depth keeps 47 carried units at the
+    /// skip (DeepMend carries 381 of 512), where six layers at this count would carry 5.
     pub fn deepmend_cpu() -> Self {
         Self {
-            complete: DecoderConfig::plain(128, 136, 6)
-                .with_skip(3, SkipStyle::Replace)
+            complete: DecoderConfig::plain(128, 178, 4)
+                .with_skip(2, SkipStyle::Replace)
                 .with_dropout(0.0),
-            break_: Some(DecoderConfig::plain(64, 136, 3).with_dropout(0.0)),
+            break_: Some(DecoderConfig::plain(64, 128, 3).with_dropout(0.0)),
         }
     }
 
@@ -1237,7 +1238,8 @@ mod tests {
         assert_eq!(deepmend.complete.layer_dims()[3].outputs, 381);
         assert_eq!(deepmend.complete.layer_dims()[4].inputs, 512);
         let small = ShapeDecoderConfig::deepmend_cpu();
-        assert_eq!(small.parameter_count(), 141_044);
+        assert_eq!(small.parameter_count(), 138_634);
+        assert_eq!(small.complete.layer_dims()[1].outputs, 47);
         assert_eq!(ShapeDecoderConfig::cpu().parameter_count(), 138_236);
     }
 
