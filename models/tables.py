@@ -4,7 +4,8 @@
     python3 models/tables.py docs/eval/dataset1/eval.csv [--variant "skin 0.05"]
 
 Prints, per data set of the file, CD x1e-4 at 30k points (mean / median over objects) of the
-complete shape (C) and the restoration (R) for the baseline, ours w/o and w/ TTT, and how often
+complete shape (C) and the restoration (R) for the DeepSDF-style baseline, DeepMend, ours w/o
+and w/ TTT (a method a class has no model for shows "– (n)"), and how often
 TTT lowered R (at 2000 points, as eval.md counts it); with --variant, the same two rows of ours under that label suffix beside them, and
 the join metrics of every ours method. Failed or skipped rows are counted, never averaged.
 """
@@ -13,7 +14,7 @@ import csv
 import statistics
 from collections import defaultdict
 
-BASE, WITHOUT, WITH = "DeepSDF-style", "ours w/o TTT", "ours w/ TTT"
+BASE, DEEPMEND, WITHOUT, WITH = "DeepSDF-style", "DeepMend", "ours w/o TTT", "ours w/ TTT"
 
 
 def mean_median(values):
@@ -28,7 +29,7 @@ def main():
     parser.add_argument("--variant", help="label suffix of a join variant, e.g. 'skin 0.05'")
     args = parser.parse_args()
     rows = list(csv.DictReader(open(args.csv)))
-    methods = [BASE, WITHOUT, WITH]
+    methods = [BASE, DEEPMEND, WITHOUT, WITH]
     if args.variant:
         methods += [f"{WITHOUT}, {args.variant}", f"{WITH}, {args.variant}"]
     by = defaultdict(dict)  # (dataset, class, object) -> method -> row
@@ -88,7 +89,7 @@ def main():
                 pct = lambda f: f"{100 * statistics.mean(float(r[f]) for r in got):.2f}"
                 one = sum(r["pieces"] == "1" and r["watertight"] == "true" for r in got)
                 print(f"| {cls} | {m} | {pct('overlap')} | {pct('interface_mean')} | "
-                      f"{pct('interface_p95')} | {pct('artefact_score')} | {one} of {len(keys)} |")
+                      f"{pct('interface_p95')} | {pct('artefact_score')} | {one} of {len(got)} |")
 
 
 if __name__ == "__main__":

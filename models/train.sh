@@ -2,6 +2,9 @@
 # Retrains the shipped models: bash models/train.sh [class ...]   (default: mug vase bottle table chair)
 #   KIND=baseline bash models/train.sh ...   the DeepSDF-style baselines of `shapemend eval`
 #                                            (f alone, --no-break) as models/baseline-<class>.smm
+#   KIND=deepmend bash models/train.sh ...   the DeepMend column (preset deepmend-cpu) as
+#                                            models/deepmend-<class>.smm
+#   Both train with the class's own budget (class_flags), so the columns compare at equal steps.
 #   PRESET=cpu-wide OUT=target/train bash models/train.sh mug   a preset comparison (not shipped)
 # Recipe (models/README.md; `shapemend train`'s defaults, TrainRecipe::SHIPPED): 256 procedural
 # shapes per class with Dataset-1 fractures, 30k labelled samples each, 8 shapes x 1024 points
@@ -23,7 +26,8 @@ lanes=${LANES:-2}
 case "$kind" in
   shipped) extra=(); prefix="${PRESET:+$PRESET-}" ;;
   baseline) extra=(--no-break); prefix="baseline-${PRESET:+$PRESET-}" ;;
-  *) echo "KIND must be shipped or baseline" >&2; exit 2 ;;
+  deepmend) extra=(); preset=deepmend-cpu; prefix="deepmend-" ;;
+  *) echo "KIND must be shipped, baseline or deepmend" >&2; exit 2 ;;
 esac
 resume=()
 [ -n "${RESUME:-}" ] && resume=(--resume)
@@ -31,13 +35,14 @@ resume=()
 # the vase and the bottle train 4x as long (16,000 steps; 8 validation shapes every 50 epochs),
 # about 67 and 51 min on one thread; the table and the chair train 1024 shapes for 6144 steps
 # (17-19 min), the table recommending the join's skin cut at depth 0.05 to its restores. The
-# baselines keep the recipe.
+# baseline and DeepMend columns train with the same flags (the skin cut is ours only).
 class_flags() {
-  case "$kind:$1" in
-    shipped:vase|shipped:bottle) echo --epochs 500 --lr-halving 125 --validate-every 50 --validation-shapes 8 ;;
-    shipped:table) echo --shapes 1024 --epochs 48 --lr-halving 32 --validate-every 12 --validation-shapes 8 --join-skin-depth 0.05 ;;
-    shipped:chair) echo --shapes 1024 --epochs 48 --lr-halving 32 --validate-every 12 --validation-shapes 8 ;;
+  case "$1" in
+    vase|bottle) echo --epochs 500 --lr-halving 125 --validate-every 50 --validation-shapes 8 ;;
+    table|chair) echo --shapes 1024 --epochs 48 --lr-halving 32 --validate-every 12 --validation-shapes 8 ;;
   esac
+  [ "$kind:$1" = shipped:table ] && echo --join-skin-depth 0.05
+  return 0
 }
 train_one() {
   local class=$1

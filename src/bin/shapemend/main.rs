@@ -368,7 +368,8 @@ enum Command {
         /// The DeepSDF-style baseline model per class (trained with `train --no-break`).
         #[arg(long)]
         baseline: Option<String>,
-        /// A `deepmend`-preset model per class.
+        /// The DeepMend model per class (trained with `train --preset deepmend-cpu`, or the
+        /// GPU-size `deepmend`), restored without test-time training.
         #[arg(long)]
         deepmend: Option<String>,
         /// Latent-fit iterations (default: the interactive setting).
