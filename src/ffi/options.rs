@@ -170,10 +170,8 @@ impl shapemend_options {
                 let depth = single("JOIN_SKIN_DEPTH")?;
                 o.join.skin_depth = if depth < 0.0 {
                     SkinDepth::Model
-                } else if depth == 0.0 {
-                    SkinDepth::Off
                 } else {
-                    SkinDepth::Depth(depth)
+                    SkinDepth::from_depth(depth)
                 }
             }
             key if int_key(key) => {

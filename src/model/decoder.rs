@@ -1246,14 +1246,8 @@ mod tests {
     #[test]
     fn built_networks_have_the_configured_parameter_count() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        for name in [
-            "deepmend",
-            "deepmend-cpu",
-            "cpu",
-            "cpu-wide",
-            "tiny",
-            "deepsdf",
-        ] {
+        // Every preset but the paper's, whose counts the reference test above asserts.
+        for name in PRESET_NAMES.into_iter().filter(|&name| name != "paper") {
             let config = ShapeDecoderConfig::preset(name).unwrap();
             let model = config.init(&device(), &mut rng).unwrap();
             assert_eq!(model.parameter_count(), config.parameter_count(), "{name}");

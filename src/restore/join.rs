@@ -76,6 +76,15 @@ pub enum SkinDepth {
 }
 
 impl SkinDepth {
+    /// A chosen depth: 0 is no cut, anything else that depth (which validation then checks).
+    pub fn from_depth(depth: f32) -> Self {
+        if depth == 0.0 {
+            Self::Off
+        } else {
+            Self::Depth(depth)
+        }
+    }
+
     /// `Model` replaced by `recommended` (a depth, or `Off` for none); other values kept.
     pub fn resolve(self, recommended: Option<f32>) -> Self {
         match self {

@@ -484,11 +484,7 @@ enum Command {
 
 /// The skin cut a `--join-skin-depth` flag asks for: absent leaves it to the model, 0 is none.
 fn skin_depth_choice(flag: Option<f32>) -> SkinDepth {
-    match flag {
-        None => SkinDepth::Model,
-        Some(0.0) => SkinDepth::Off,
-        Some(depth) => SkinDepth::Depth(depth),
-    }
+    flag.map_or(SkinDepth::Model, SkinDepth::from_depth)
 }
 
 /// Parses `A..B` into an ordered pair of fractions in [0, 1].
@@ -625,7 +621,7 @@ fn run(command: Command) -> CliResult {
             out,
         } => {
             let recommended = RestoreDefaults {
-                join_skin_depth: join_skin_depth.filter(|&d| d != 0.0),
+                join_skin_depth: join_skin_depth.and_then(|d| SkinDepth::from_depth(d).depth()),
             };
             recommended.check()?;
             let procedural = ShapeClass::from_name(&class).ok();
@@ -1003,7 +999,7 @@ fn run(command: Command) -> CliResult {
             };
             let mut recommended = model.header().restore_defaults;
             if let Some(depth) = join_skin_depth {
-                recommended.join_skin_depth = (depth != 0.0).then_some(depth);
+                recommended.join_skin_depth = SkinDepth::from_depth(depth).depth();
             }
             model.with_restore_defaults(recommended)?.save(&out)?;
             println!("wrote {}", out.display());
