@@ -182,6 +182,8 @@ pub struct FusedWorkspace {
     scratch: BackwardScratch,
     logit_grads: [Vec<f32>; 2],
     gradients: FusedGradients,
+    /// The coordinates of one occupancy batch, flattened.
+    scratch_xyz: Vec<f32>,
 }
 
 impl FusedWorkspace {
@@ -612,21 +614,26 @@ impl FusedDecoderPair {
         }
         let mut complete = Vec::with_capacity(points.len());
         let mut break_ = Vec::with_capacity(points.len());
-        let mut xyz = Vec::with_capacity(3 * OCCUPANCY_BATCH.min(points.len()));
+        let xyz = &mut workspace.scratch_xyz;
         let sigmoid = |x: f32| 1.0 / (1.0 + (-x).exp());
+        let codes = [&latents.complete[..], &latents.break_[..]];
         for chunk in points.chunks(OCCUPANCY_BATCH) {
             xyz.clear();
             xyz.extend(chunk.iter().flat_map(|p| p.to_array()));
-            let batch = Batch {
-                shapes: 1,
-                points_per_shape: chunk.len(),
-                xyz: &xyz,
-                complete_latents: &latents.complete,
-                break_latents: &latents.break_,
-            };
-            let (c, b) = self.forward(workspace, &batch, None)?;
-            complete.extend(c.iter().map(|&c| sigmoid(c)));
-            break_.extend(b.iter().map(|&b| sigmoid(b)));
+            for (net, out) in [&mut complete, &mut break_].into_iter().enumerate() {
+                let logits = &mut workspace.networks[net].logits;
+                logits.clear();
+                logits.resize(chunk.len(), 0.0);
+                network::forward_logits(
+                    &self.plans[net],
+                    &self.params,
+                    &self.effective[net],
+                    codes[net],
+                    xyz,
+                    logits,
+                );
+                out.extend(logits.iter().map(|&l| sigmoid(l)));
+            }
         }
         Ok((complete, break_))
     }

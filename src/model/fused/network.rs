@@ -204,6 +204,129 @@ fn draw_mask(mask: &mut [u8], probability: f32, rng: &mut ChaCha8Rng) {
         });
 }
 
+/// Rows per block of [`forward_logits`]: a block's two activation buffers (block × widest layer)
+/// stay in one core's L2 cache through every layer (chosen with `shapemend bench decoder`:
+/// 128 was slower, 512 no faster; README.md, Performance).
+pub(super) const INFERENCE_BLOCK: usize = 256;
+
+/// One worker's activation buffers in [`forward_logits`].
+#[derive(Default)]
+struct BlockBuffers {
+    current: Vec<f32>,
+    next: Vec<f32>,
+}
+
+/// Logits of one network for one shape's `latent` at the points `xyz` (3 floats each), dropout
+/// off, into `logits` (one per point). Unlike [`forward`] it keeps no activation for a backward
+/// pass: each block of [`INFERENCE_BLOCK`] points runs through every layer while its
+/// activations are in cache, and blocks run in parallel on the current rayon pool. The result
+/// does not depend on the thread count (a block is computed the same way on any worker).
+pub(super) fn forward_logits(
+    plan: &NetworkPlan,
+    params: &[f32],
+    effective: &[EffectiveLayer],
+    latent: &[f32],
+    xyz: &[f32],
+    logits: &mut [f32],
+) {
+    assert_eq!(xyz.len(), 3 * logits.len(), "three coordinates per logit");
+    assert_eq!(latent.len(), plan.latent_dim, "one shape's latent code");
+    let ld = plan.latent_dim;
+    // z·W_z + bias of the layers that read the input: the same for every point of the shape.
+    let terms: Vec<Option<Vec<f32>>> = plan
+        .hidden
+        .iter()
+        .enumerate()
+        .map(|(index, layer)| {
+            layer.receives_input.then(|| {
+                let out = layer.outputs;
+                let weight = &effective[index].weight;
+                let mut term = params[layer.bias..layer.bias + out].to_vec();
+                for (j, &z) in latent.iter().enumerate() {
+                    let row = &weight[(layer.carried + j) * out..(layer.carried + j + 1) * out];
+                    for (t, w) in term.iter_mut().zip(row) {
+                        *t += z * w;
+                    }
+                }
+                term
+            })
+        })
+        .collect();
+    let output = &plan.output;
+    let output_weight = &effective[plan.hidden.len()].weight;
+    let output_bias = params[output.bias];
+    logits
+        .par_chunks_mut(INFERENCE_BLOCK)
+        .zip(xyz.par_chunks(3 * INFERENCE_BLOCK))
+        .for_each_init(
+            BlockBuffers::default,
+            |buffers, (block_logits, block_xyz)| {
+                let rows = block_logits.len();
+                let BlockBuffers { current, next } = buffers;
+                for (index, layer) in plan.hidden.iter().enumerate() {
+                    let out = layer.outputs;
+                    let weight = &effective[index].weight;
+                    next.clear();
+                    next.resize(rows * out, 0.0);
+                    if layer.carried > 0 {
+                        matmul(
+                            MatMut::row_major(next, rows, out),
+                            MatRef::row_major(current, rows, layer.carried),
+                            MatRef::row_major(weight, layer.inputs, out).rows(0, layer.carried),
+                            false,
+                            1,
+                        );
+                    }
+                    match &terms[index] {
+                        Some(term) => {
+                            let at = (layer.carried + ld) * out;
+                            let (w0, rest) = weight[at..at + 3 * out].split_at(out);
+                            let (w1, w2) = rest.split_at(out);
+                            for (row, p) in
+                                next.chunks_exact_mut(out).zip(block_xyz.chunks_exact(3))
+                            {
+                                let [x, y, z] = [p[0], p[1], p[2]];
+                                for o in 0..out {
+                                    row[o] += term[o] + x * w0[o] + y * w1[o] + z * w2[o];
+                                }
+                            }
+                        }
+                        None => {
+                            let bias = &params[layer.bias..layer.bias + out];
+                            for row in next.chunks_exact_mut(out) {
+                                for (v, b) in row.iter_mut().zip(bias) {
+                                    *v += b;
+                                }
+                            }
+                        }
+                    }
+                    for v in next.iter_mut() {
+                        if *v < 0.0 {
+                            *v *= SLOPE;
+                        }
+                    }
+                    std::mem::swap(current, next);
+                }
+                for (logit, row) in block_logits
+                    .iter_mut()
+                    .zip(current.chunks_exact(output.inputs))
+                {
+                    let raw = row
+                        .iter()
+                        .zip(output_weight)
+                        .map(|(a, w)| a * w)
+                        .sum::<f32>()
+                        + output_bias;
+                    *logit = match (plan.leaky_output, plan.negated_output) {
+                        (false, _) => raw,
+                        (true, false) => leaky(raw),
+                        (true, true) => -leaky(-raw),
+                    };
+                }
+            },
+        );
+}
+
 /// Runs one network forward; `dropout` draws masks when given and the network has dropout.
 pub(super) fn forward(
     plan: &NetworkPlan,
