@@ -18,7 +18,7 @@ use super::extract::{
     largest_components, offset_solid_mesh,
 };
 use super::fit::{FitConfig, Latents, ObservedSamples, OptimiseError, Part, fit_latents_engine};
-use super::join::{FractureJoin, JoinConfig, piece_with_most_restoration};
+use super::join::{FractureJoin, JoinConfig};
 pub use super::options::{
     FAST_GRID_RESOLUTION, FAST_INFER_ITERATIONS, FAST_POINTS_PER_ITERATION, FAST_SAMPLE_COUNT,
     FAST_TTT_ITERATIONS, FAST_TTT_LEARNING_RATE, InvalidOptions, RestoreOptions,
@@ -559,19 +559,11 @@ impl<'m> RestoreJob<'m> {
             }
             let mut mesh = extracted?.mesh;
             if part == Part::Restoration && !options.keep_all_pieces {
-                mesh = if join.is_some() {
-                    let seed = options.seed;
-                    piece_with_most_restoration(
-                        &mesh,
-                        &mut |points: &[Vec3]| network(points, Some(Part::Restoration)).0,
-                        seed,
-                    )
+                mesh = if let Some(join) = &join {
+                    join.piece_that_continues_f(&mesh, options.seed)
                 } else {
                     largest_components(&mesh, SINGLE_PIECE)
                 };
-            }
-            if let Some(error) = model_error.borrow_mut().take() {
-                return Err(JobError::Optimise(error));
             }
             if part == Part::Restoration && clearance != 0.0 {
                 let distance = frame.length_to_model(clearance);

@@ -12,8 +12,8 @@
 //! the break network confines the restoration to a dilation of its own restoration region,
 //! 1 − o_B above `σ(−break_margin)` (a shift of the break logit). By default it does not: on the
 //! shipped mug example the confinement at o_B < 0.9 cut the plug to a third of the hole (CD(R)
-//! 109 ×1e-4 against 1.7 without it, see models/README.md), while the piece filter of the job
-//! (largest piece only) already drops the overshoots away from the break.
+//! 109 ×1e-4 against 1.7 without it, see models/README.md), while the piece filter
+//! ([`FractureJoin::piece_that_continues_f`]) already drops the overshoots away from the break.
 //!
 //! Ĉ never follows F's outer skin exactly. Where it bulges past the skin, Ĉ \ F would leave a
 //! thin shell over F that no user wants printed. So every triangle of F is classified once: a
@@ -292,55 +292,106 @@ impl FractureJoin {
     }
 }
 
-/// Points sampled in each piece's box by [`piece_with_most_restoration`].
+/// Points sampled in each piece's box by [`FractureJoin::piece_that_continues_f`].
 const PIECE_SAMPLES: usize = 2048;
 
-/// The piece of a restoration mesh that holds the most of the networks' restoration: each
-/// closed piece's volume times the mean o_R (`restoration`: model-frame points in, o_R out) at
-/// `PIECE_SAMPLES` points drawn inside it.
-///
-/// Ĉ \ F can hold pieces besides the missing one wherever Ĉ overshoots F; the break network
-/// cannot place the break face exactly, but it does tell which piece is the missing one. When
-/// no piece holds any o_R (a break network that predicts none), the largest piece by volume
-/// is kept. A mesh of one piece comes back as it is.
-pub fn piece_with_most_restoration(
-    mesh: &Mesh,
-    restoration: &mut dyn FnMut(&[Vec3]) -> Vec<f32>,
-    seed: u64,
-) -> Mesh {
-    let pieces = mesh.components();
-    if pieces.len() <= 1 {
-        return mesh.clone();
+/// A piece whose surface comes this close to F (model units) touches it; 0.02 is also the
+/// distance of the artefact score (docs/METHOD.md §7).
+pub const PIECE_TOUCH_DISTANCE: f32 = 0.02;
+
+/// How one piece of a joined restoration relates to F.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PieceMeasure {
+    /// Enclosed volume (model units³).
+    pub volume: f64,
+    /// Share of the piece's volume that lies beside F rather than straight over F's surface.
+    pub sideways_share: f64,
+    /// Whether the piece's surface comes within [`PIECE_TOUCH_DISTANCE`] of F.
+    pub touches: bool,
+}
+
+impl PieceMeasure {
+    /// The piece's claim to be the missing one: the volume that lies beside F.
+    pub fn score(&self) -> f64 {
+        self.volume * self.sideways_share
     }
-    let mut best: Option<(f64, f64, usize)> = None;
-    for (index, piece) in pieces.iter().enumerate() {
-        let bounds = piece.bbox();
-        let points = sample_box(bounds, PIECE_SAMPLES, seed ^ index as u64);
-        let inside_flags = WindingNumber::new(piece).contains_batch(&points);
-        let inside: Vec<Vec3> = points
-            .iter()
-            .zip(&inside_flags)
-            .filter(|(_, inside)| **inside)
-            .map(|(p, _)| *p)
-            .collect();
-        let extent = bounds.extent().as_dvec3();
-        let volume = extent.x * extent.y * extent.z * inside.len() as f64 / PIECE_SAMPLES as f64;
-        let mass = if inside.is_empty() {
-            0.0
-        } else {
-            let values = restoration(&inside);
-            volume * values.iter().map(|&v| f64::from(v)).sum::<f64>() / inside.len() as f64
-        };
-        let better = best.is_none_or(|(best_mass, best_volume, _)| {
-            mass > best_mass || (mass == best_mass && volume > best_volume)
+}
+
+impl FractureJoin {
+    /// Measures one closed piece (model frame) against F, from `PIECE_SAMPLES` points drawn in
+    /// its box (`seed`).
+    ///
+    /// A point lies straight over F when the direction from its nearest point of F lies within
+    /// the cone of [`SKIN_CONE_COS`] around that triangle's outward normal. Ĉ's overshoots are
+    /// offsets of F's surface (slabs and sleeves), so nearly all of their volume lies straight
+    /// over F; the missing piece continues F past the rims where its fracture face meets the
+    /// skin and along the fracture face's relief, so a share of it lies beside F.
+    pub fn measure_piece(&self, piece: &Mesh, seed: u64) -> PieceMeasure {
+        let touches = piece.positions.par_iter().any(|&p| {
+            let (_, _, distance) = self.fractured.closest_triangle(Vec3::from(p));
+            distance <= PIECE_TOUCH_DISTANCE
         });
-        if better && mass.is_finite() {
-            best = Some((mass, volume, index));
+        let points = sample_box(piece.bbox(), PIECE_SAMPLES, seed);
+        let inside = WindingNumber::new(piece).contains_batch(&points);
+        let (interior, beside) = points
+            .par_iter()
+            .zip(&inside)
+            .with_min_len(MIN_POINTS_PER_TASK)
+            .filter(|(_, inside)| **inside)
+            .map(|(&p, _)| {
+                let (triangle, closest, distance) = self.fractured.closest_triangle(p);
+                let over = distance.is_finite()
+                    && (p - closest).dot(self.outward[triangle]) >= SKIN_CONE_COS * distance;
+                (1usize, usize::from(!over))
+            })
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        PieceMeasure {
+            // A void's shell (inward-facing) encloses no material.
+            volume: piece.volume().max(0.0),
+            sideways_share: if interior == 0 {
+                0.0
+            } else {
+                beside as f64 / interior as f64
+            },
+            touches,
         }
     }
-    match best {
-        Some((mass, _, index)) if mass > 0.0 => pieces[index].clone(),
-        _ => largest_components(mesh, 1.0),
+
+    /// The piece of a joined restoration mesh (model frame) that continues F: among the pieces
+    /// that touch F (all pieces when none does), the one with the most volume beside F
+    /// ([`FractureJoin::measure_piece`]); equal scores (a clean flat cut leaves little volume
+    /// beside F) go to the larger piece. A mesh of one piece comes back as it is.
+    ///
+    /// Ĉ \ F holds a piece besides the missing one wherever Ĉ overshoots F by more than the
+    /// sliver cut; such a piece can be larger than the missing one, and the networks' o_R is no
+    /// guide to it: the latent fit explains F's outside by o_B, so o_R is often as high in Ĉ's
+    /// overshoot as in the missing piece (measured in models/README.md, "Which piece").
+    pub fn piece_that_continues_f(&self, mesh: &Mesh, seed: u64) -> Mesh {
+        let pieces = mesh.components();
+        if pieces.len() <= 1 {
+            return mesh.clone();
+        }
+        let measures: Vec<PieceMeasure> = pieces
+            .iter()
+            .enumerate()
+            .map(|(index, piece)| self.measure_piece(piece, seed ^ index as u64))
+            .collect();
+        let any_touches = measures.iter().any(|m| m.touches);
+        let best = measures
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| m.touches || !any_touches)
+            .filter(|(_, m)| m.score().is_finite() && m.volume.is_finite())
+            .max_by(|(_, a), (_, b)| {
+                a.score()
+                    .total_cmp(&b.score())
+                    .then(a.volume.total_cmp(&b.volume))
+            })
+            .map(|(index, _)| index);
+        match best {
+            Some(index) => pieces[index].clone(),
+            None => largest_components(mesh, 1.0),
+        }
     }
 }
 
@@ -432,25 +483,60 @@ mod tests {
         assert!(values[0] > 0.5 && values[1] < 0.5, "{values:?}");
     }
 
+    /// An axis-aligned box mesh from `min` to `max`.
+    fn box_mesh(min: Vec3, max: Vec3) -> Mesh {
+        crate::geometry::mesh::tests::unit_cube().mapped(|p| min + p * (max - min))
+    }
+
     #[test]
-    fn the_piece_the_break_network_points_at_is_kept() {
-        let mut two = Mesh::icosphere(Vec3::new(-0.3, 0.0, 0.0), 0.2, 2);
-        two.append(&Mesh::icosphere(Vec3::new(0.3, 0.0, 0.0), 0.1, 2));
-        // The smaller piece, at x > 0, is where the networks put the restoration.
-        let kept = piece_with_most_restoration(
-            &two,
-            &mut |points: &[Vec3]| {
-                points
-                    .iter()
-                    .map(|p| f32::from(u8::from(p.x > 0.0)))
-                    .collect()
-            },
-            1,
-        );
-        assert!(kept.bbox().center().x > 0.2, "{:?}", kept.bbox());
-        // No restoration anywhere: the larger piece.
-        let kept =
-            piece_with_most_restoration(&two, &mut |points: &[Vec3]| vec![0.0; points.len()], 1);
-        assert!(kept.bbox().center().x < -0.2, "{:?}", kept.bbox());
+    fn the_piece_that_continues_f_beats_a_larger_slab_over_its_skin() {
+        use crate::data::fracture::{FractureConfig, fracture_mesh};
+        let (low, high) = (Vec3::new(-0.5, -0.3, -0.3), Vec3::new(0.5, 0.3, 0.3));
+        let config = FractureConfig {
+            resolution: 64,
+            samples: 1000,
+            ..FractureConfig::default()
+        };
+        let broken = fracture_mesh(&box_mesh(low, high), &config, 12).unwrap();
+        let truth = broken.restoration.clone();
+        let (r_min, r_max) = (truth.bbox().min, truth.bbox().max);
+        // A slab lying on the side of the box farthest from the break, clear of it along x,
+        // 5 mm over it (touching) and larger than the missing piece: Ĉ's typical overshoot.
+        let gap_low = r_min.x - low.x;
+        let gap_high = high.x - r_max.x;
+        let (x0, x1) = if gap_low > gap_high {
+            (low.x + 0.02, r_min.x - 0.05)
+        } else {
+            (r_max.x + 0.05, high.x - 0.02)
+        };
+        let above = high.y - r_max.y >= r_min.y - low.y;
+        let area = (x1 - x0) * 0.54;
+        let thickness = 1.5 * truth.volume() as f32 / area;
+        assert!(x1 - x0 > 0.3 && thickness < 0.5, "{x0} {x1} {thickness}");
+        let (y0, y1) = if above {
+            (high.y + 0.005, high.y + 0.005 + thickness)
+        } else {
+            (low.y - 0.005 - thickness, low.y - 0.005)
+        };
+        let slab = box_mesh(Vec3::new(x0, y0, -0.27), Vec3::new(x1, y1, 0.27));
+        // A larger blob that does not touch F at all.
+        let blob = Mesh::icosphere(Vec3::new(0.0, 0.0, 2.0), 0.4, 3);
+        let mut pieces = truth.clone();
+        pieces.append(&slab);
+        pieces.append(&blob);
+        let inside_box = move |p: Vec3| f32::from(u8::from((p.cmpge(low) & p.cmple(high)).all()));
+        let join = join_of(&broken.fractured, &inside_box);
+        let measure = |m: &Mesh| join.measure_piece(m, 5);
+        let (of_truth, of_slab, of_blob) = (measure(&truth), measure(&slab), measure(&blob));
+        assert!(of_slab.volume > of_truth.volume, "{of_slab:?} {of_truth:?}");
+        assert!(of_truth.touches && of_slab.touches && !of_blob.touches);
+        // The slab lies straight over F's face; the piece partly beside the cut's relief.
+        assert!(of_slab.sideways_share < 0.001, "{of_slab:?}");
+        assert!(of_truth.sideways_share > 0.02, "{of_truth:?}");
+        let kept = join.piece_that_continues_f(&pieces, 1);
+        assert_eq!(kept.triangles.len(), truth.triangles.len());
+        assert!((kept.volume() - truth.volume()).abs() < 1e-9);
+        // A lone piece comes back as it is, touching or not.
+        assert_eq!(join.piece_that_continues_f(&blob, 1), blob);
     }
 }
