@@ -812,3 +812,94 @@ fn profile_a_step() {
         });
     }
 }
+
+/// The occupancy path (`complete_and_break`: blocks of points through every layer) against the
+/// whole-batch forward that training uses (one GEMM per layer over all points, every activation
+/// kept), on the same 32,768 points at the shipped `cpu` preset, alternated round by round. CPU
+/// seconds (user + system of the process) as well as wall time, because the machine is shared.
+/// A measurement, run by hand: `cargo test --release --lib forward_blocks -- --ignored --nocapture`.
+#[test]
+#[ignore = "a measurement, run by hand"]
+fn forward_blocks_against_the_whole_batch_forward() {
+    use std::time::Instant;
+    let points = crate::model::decoder::OCCUPANCY_BATCH;
+    let config = ShapeDecoderConfig::cpu();
+    let model = config
+        .init(&Device::flex(), &mut ChaCha8Rng::seed_from_u64(1))
+        .unwrap();
+    let pair = FusedDecoderPair::from_decoder(&model).unwrap();
+    let inputs = inputs(&config, 1, points, 3);
+    let latents = inputs.rows(&config).remove(0);
+    let query: Vec<Vec3> = inputs
+        .xyz
+        .chunks_exact(3)
+        .map(|p| Vec3::new(p[0], p[1], p[2]))
+        .collect();
+    let cpu_seconds = || -> f64 {
+        let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+        let fields: Vec<&str> = stat
+            .rsplit(')')
+            .next()
+            .unwrap_or("")
+            .split_whitespace()
+            .collect();
+        let ticks = |i: usize| {
+            fields
+                .get(i)
+                .and_then(|v| v.parse::<f64>().ok())
+                .unwrap_or(0.0)
+        };
+        (ticks(11) + ticks(12)) / 100.0
+    };
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut workspace = FusedWorkspace::new(threads);
+            let mut time = |f: &mut dyn FnMut(&mut FusedWorkspace)| {
+                let (wall, cpu) = (Instant::now(), cpu_seconds());
+                for _ in 0..4 {
+                    f(&mut workspace);
+                }
+                (
+                    wall.elapsed().as_secs_f64() / 4.0,
+                    (cpu_seconds() - cpu) / 4.0,
+                )
+            };
+            let mut whole = |w: &mut FusedWorkspace| {
+                pair.forward(w, &inputs.batch(), None).unwrap();
+            };
+            let mut blocks = |w: &mut FusedWorkspace| {
+                pair.complete_and_break(w, &latents, &query).unwrap();
+            };
+            time(&mut whole);
+            time(&mut blocks);
+            let (mut whole_runs, mut block_runs) = (Vec::new(), Vec::new());
+            for _ in 0..7 {
+                whole_runs.push(time(&mut whole));
+                block_runs.push(time(&mut blocks));
+            }
+            let wall = |runs: &[(f64, f64)]| median(runs.iter().map(|r| r.0).collect());
+            let cpu = |runs: &[(f64, f64)]| median(runs.iter().map(|r| r.1).collect());
+            println!(
+                "threads {threads}, {points} points: whole-batch forward {:.1} ms wall / {:.1} ms cpu \
+                 ({:.0} pts/s), blocks {:.1} ms wall / {:.1} ms cpu ({:.0} pts/s); blocks faster by \
+                 {:.2}x wall, {:.2}x cpu",
+                wall(&whole_runs) * 1e3,
+                cpu(&whole_runs) * 1e3,
+                points as f64 / wall(&whole_runs),
+                wall(&block_runs) * 1e3,
+                cpu(&block_runs) * 1e3,
+                points as f64 / wall(&block_runs),
+                wall(&whole_runs) / wall(&block_runs),
+                cpu(&whole_runs) / cpu(&block_runs),
+            );
+        });
+    }
+}
