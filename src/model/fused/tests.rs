@@ -728,6 +728,25 @@ fn invalid_requests_are_refused() {
     assert!(FusedDecoderPair::from_named_tensors(&config, &tensors).is_err());
 }
 
+/// User + system CPU seconds of this process so far (from /proc; 0 where it cannot be read), for
+/// the measurements below.
+fn process_cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let ticks = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    (ticks(11) + ticks(12)) / 100.0
+}
+
 /// Where the time of a step goes at the `cpu-wide` layout: a bare GEMM of one hidden layer's
 /// size against the fused forward and backward. A measurement, run by hand.
 #[test]
@@ -751,13 +770,8 @@ fn profile_a_step() {
             let w = vec![0.25f32; 256 * 256];
             let mut out = vec![0.0f32; points * 256];
             // Seconds of CPU time per call (the machine is shared, so wall time says little
-            // about the kernel): user + system time of the process from /proc.
-            let cpu_seconds = || -> f64 {
-                let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-                let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
-                let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-                (ticks(11) + ticks(12)) / 100.0
-            };
+            // about the kernel).
+            let cpu_seconds = process_cpu_seconds;
             let time = |f: &mut dyn FnMut()| {
                 f();
                 let start = Instant::now();
@@ -835,22 +849,7 @@ fn forward_blocks_against_the_whole_batch_forward() {
         .chunks_exact(3)
         .map(|p| Vec3::new(p[0], p[1], p[2]))
         .collect();
-    let cpu_seconds = || -> f64 {
-        let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-        let fields: Vec<&str> = stat
-            .rsplit(')')
-            .next()
-            .unwrap_or("")
-            .split_whitespace()
-            .collect();
-        let ticks = |i: usize| {
-            fields
-                .get(i)
-                .and_then(|v| v.parse::<f64>().ok())
-                .unwrap_or(0.0)
-        };
-        (ticks(11) + ticks(12)) / 100.0
-    };
+    let cpu_seconds = process_cpu_seconds;
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
