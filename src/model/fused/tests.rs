@@ -728,6 +728,17 @@ fn invalid_requests_are_refused() {
     assert!(FusedDecoderPair::from_named_tensors(&config, &tensors).is_err());
 }
 
+/// Runs `work` on a rayon pool of one worker, then of two (the thread count handed to it).
+fn on_one_and_two_threads(mut work: impl FnMut(usize) + Send) {
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| work(threads));
+    }
+}
+
 /// User + system CPU seconds of this process so far (from /proc; 0 where it cannot be read), for
 /// the measurements below.
 fn process_cpu_seconds() -> f64 {
@@ -755,76 +766,79 @@ fn profile_a_step() {
     use std::time::Instant;
     let points = 16_384;
     let config = ShapeDecoderConfig::cpu_wide();
-    let model = config
-        .init(&Device::flex(), &mut ChaCha8Rng::seed_from_u64(1))
-        .unwrap();
-    let pair = FusedDecoderPair::from_decoder(&model).unwrap();
+    let pair = FusedDecoderPair::from_decoder(&burn_model(&config, 1)).unwrap();
     let inputs = inputs(&config, 1, points, 3);
-    for threads in [1, 2] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
-            let a = vec![0.5f32; points * 256];
-            let w = vec![0.25f32; 256 * 256];
-            let mut out = vec![0.0f32; points * 256];
-            // Seconds of CPU time per call (the machine is shared, so wall time says little
-            // about the kernel).
-            let cpu_seconds = process_cpu_seconds;
-            let time = |f: &mut dyn FnMut()| {
+    on_one_and_two_threads(|threads| {
+        let a = vec![0.5f32; points * 256];
+        let w = vec![0.25f32; 256 * 256];
+        let mut out = vec![0.0f32; points * 256];
+        // Seconds of CPU time per call as well (the machine is shared, so wall time says
+        // little about the kernel).
+        let time = |f: &mut dyn FnMut()| {
+            f();
+            let start = Instant::now();
+            let cpu = process_cpu_seconds();
+            for _ in 0..5 {
                 f();
-                let start = Instant::now();
-                let cpu = cpu_seconds();
-                for _ in 0..5 {
-                    f();
-                }
-                let wall = start.elapsed().as_secs_f64() / 5.0;
-                let cpu = (cpu_seconds() - cpu) / 5.0;
-                println!("  wall {:.1} ms, cpu {:.1} ms", wall * 1e3, cpu * 1e3);
-                cpu
-            };
-            let gemm = time(&mut || {
-                super::matmul::matmul(
-                    super::matmul::MatMut::row_major(&mut out, points, 256),
-                    super::matmul::MatRef::row_major(&a, points, 256),
-                    super::matmul::MatRef::row_major(&w, 256, 256),
-                    false,
-                    threads,
-                )
-            });
-            let mut workspace = FusedWorkspace::new(threads);
-            let forward = time(&mut || {
-                pair.forward(&mut workspace, &inputs.batch(), None).unwrap();
-            });
-            let mut rng = ChaCha8Rng::seed_from_u64(1);
-            let forward_dropout = time(&mut || {
-                pair.forward(&mut workspace, &inputs.batch(), Some(&mut rng)).unwrap();
-            });
-            let objective = objective(Mode::Ttt, &inputs);
-            let step = time(&mut || {
-                pair.loss_and_gradients(&mut workspace, &inputs.batch(), &objective, GradientScope::All, Some(&mut rng))
-                    .unwrap();
-            });
-            let latents = time(&mut || {
-                pair.loss_and_gradients(&mut workspace, &inputs.batch(), &objective, GradientScope::LatentsOnly, None)
-                    .unwrap();
-            });
-            let layer_flops = 2.0 * points as f64 * 256.0 * 256.0;
-            let macs = config.multiply_adds_per_point();
-            println!(
-                "threads {threads}: gemm {points}x256x256 {:.1} ms ({:.1} GFLOP/s); forward {:.1} ms \
-                 ({:.1} GFLOP/s), with dropout {:.1} ms; ttt loss+backward {:.1} ms; latents only {:.1} ms",
-                gemm * 1e3,
-                layer_flops / gemm / 1e9,
-                forward * 1e3,
-                2.0 * macs as f64 * points as f64 / forward / 1e9,
-                forward_dropout * 1e3,
-                step * 1e3,
-                latents * 1e3
-            );
+            }
+            let wall = start.elapsed().as_secs_f64() / 5.0;
+            let cpu = (process_cpu_seconds() - cpu) / 5.0;
+            println!("  wall {:.1} ms, cpu {:.1} ms", wall * 1e3, cpu * 1e3);
+            cpu
+        };
+        let gemm = time(&mut || {
+            super::matmul::matmul(
+                super::matmul::MatMut::row_major(&mut out, points, 256),
+                super::matmul::MatRef::row_major(&a, points, 256),
+                super::matmul::MatRef::row_major(&w, 256, 256),
+                false,
+                threads,
+            )
         });
-    }
+        let mut workspace = FusedWorkspace::new(threads);
+        let forward = time(&mut || {
+            pair.forward(&mut workspace, &inputs.batch(), None).unwrap();
+        });
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let forward_dropout = time(&mut || {
+            pair.forward(&mut workspace, &inputs.batch(), Some(&mut rng))
+                .unwrap();
+        });
+        let objective = objective(Mode::Ttt, &inputs);
+        let step = time(&mut || {
+            pair.loss_and_gradients(
+                &mut workspace,
+                &inputs.batch(),
+                &objective,
+                GradientScope::All,
+                Some(&mut rng),
+            )
+            .unwrap();
+        });
+        let latents = time(&mut || {
+            pair.loss_and_gradients(
+                &mut workspace,
+                &inputs.batch(),
+                &objective,
+                GradientScope::LatentsOnly,
+                None,
+            )
+            .unwrap();
+        });
+        let layer_flops = 2.0 * points as f64 * 256.0 * 256.0;
+        let macs = config.multiply_adds_per_point();
+        println!(
+            "threads {threads}: gemm {points}x256x256 {:.1} ms ({:.1} GFLOP/s); forward {:.1} ms \
+                 ({:.1} GFLOP/s), with dropout {:.1} ms; ttt loss+backward {:.1} ms; latents only {:.1} ms",
+            gemm * 1e3,
+            layer_flops / gemm / 1e9,
+            forward * 1e3,
+            2.0 * macs as f64 * points as f64 / forward / 1e9,
+            forward_dropout * 1e3,
+            step * 1e3,
+            latents * 1e3
+        );
+    });
 }
 
 /// The occupancy path (`complete_and_break`: blocks of points through every layer) against the
@@ -838,10 +852,7 @@ fn forward_blocks_against_the_whole_batch_forward() {
     use std::time::Instant;
     let points = crate::model::decoder::OCCUPANCY_BATCH;
     let config = ShapeDecoderConfig::cpu();
-    let model = config
-        .init(&Device::flex(), &mut ChaCha8Rng::seed_from_u64(1))
-        .unwrap();
-    let pair = FusedDecoderPair::from_decoder(&model).unwrap();
+    let pair = FusedDecoderPair::from_decoder(&burn_model(&config, 1)).unwrap();
     let inputs = inputs(&config, 1, points, 3);
     let latents = inputs.rows(&config).remove(0);
     let query: Vec<Vec3> = inputs
@@ -849,56 +860,49 @@ fn forward_blocks_against_the_whole_batch_forward() {
         .chunks_exact(3)
         .map(|p| Vec3::new(p[0], p[1], p[2]))
         .collect();
-    let cpu_seconds = process_cpu_seconds;
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    for threads in [1, 2] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
-            let mut workspace = FusedWorkspace::new(threads);
-            let mut time = |f: &mut dyn FnMut(&mut FusedWorkspace)| {
-                let (wall, cpu) = (Instant::now(), cpu_seconds());
-                for _ in 0..4 {
-                    f(&mut workspace);
-                }
-                (
-                    wall.elapsed().as_secs_f64() / 4.0,
-                    (cpu_seconds() - cpu) / 4.0,
-                )
-            };
-            let mut whole = |w: &mut FusedWorkspace| {
-                pair.forward(w, &inputs.batch(), None).unwrap();
-            };
-            let mut blocks = |w: &mut FusedWorkspace| {
-                pair.complete_and_break(w, &latents, &query).unwrap();
-            };
-            time(&mut whole);
-            time(&mut blocks);
-            let (mut whole_runs, mut block_runs) = (Vec::new(), Vec::new());
-            for _ in 0..7 {
-                whole_runs.push(time(&mut whole));
-                block_runs.push(time(&mut blocks));
+    on_one_and_two_threads(|threads| {
+        let mut workspace = FusedWorkspace::new(threads);
+        let mut time = |f: &mut dyn FnMut(&mut FusedWorkspace)| {
+            let (wall, cpu) = (Instant::now(), process_cpu_seconds());
+            for _ in 0..4 {
+                f(&mut workspace);
             }
-            let wall = |runs: &[(f64, f64)]| median(runs.iter().map(|r| r.0).collect());
-            let cpu = |runs: &[(f64, f64)]| median(runs.iter().map(|r| r.1).collect());
-            println!(
-                "threads {threads}, {points} points: whole-batch forward {:.1} ms wall / {:.1} ms cpu \
+            (
+                wall.elapsed().as_secs_f64() / 4.0,
+                (process_cpu_seconds() - cpu) / 4.0,
+            )
+        };
+        let mut whole = |w: &mut FusedWorkspace| {
+            pair.forward(w, &inputs.batch(), None).unwrap();
+        };
+        let mut blocks = |w: &mut FusedWorkspace| {
+            pair.complete_and_break(w, &latents, &query).unwrap();
+        };
+        time(&mut whole);
+        time(&mut blocks);
+        let (mut whole_runs, mut block_runs) = (Vec::new(), Vec::new());
+        for _ in 0..7 {
+            whole_runs.push(time(&mut whole));
+            block_runs.push(time(&mut blocks));
+        }
+        let wall = |runs: &[(f64, f64)]| median(runs.iter().map(|r| r.0).collect());
+        let cpu = |runs: &[(f64, f64)]| median(runs.iter().map(|r| r.1).collect());
+        println!(
+            "threads {threads}, {points} points: whole-batch forward {:.1} ms wall / {:.1} ms cpu \
                  ({:.0} pts/s), blocks {:.1} ms wall / {:.1} ms cpu ({:.0} pts/s); blocks faster by \
                  {:.2}x wall, {:.2}x cpu",
-                wall(&whole_runs) * 1e3,
-                cpu(&whole_runs) * 1e3,
-                points as f64 / wall(&whole_runs),
-                wall(&block_runs) * 1e3,
-                cpu(&block_runs) * 1e3,
-                points as f64 / wall(&block_runs),
-                wall(&whole_runs) / wall(&block_runs),
-                cpu(&whole_runs) / cpu(&block_runs),
-            );
-        });
-    }
+            wall(&whole_runs) * 1e3,
+            cpu(&whole_runs) * 1e3,
+            points as f64 / wall(&whole_runs),
+            wall(&block_runs) * 1e3,
+            cpu(&block_runs) * 1e3,
+            points as f64 / wall(&block_runs),
+            wall(&whole_runs) / wall(&block_runs),
+            cpu(&whole_runs) / cpu(&block_runs),
+        );
+    });
 }
