@@ -164,8 +164,9 @@ pub struct JoinReport {
     pub interface_mean: f64,
     /// The 95th percentile of the same distances.
     pub interface_p95: f64,
-    /// Share of F's non-fracture surface points (farther than [`INTERFACE_EPSILON`] from the
-    /// true R) that have R_pred's surface within [`ARTEFACT_RADIUS`].
+    /// Share of F's non-fracture surface points (farther than [`ARTEFACT_RADIUS`] from the
+    /// true R, so that the true R itself scores 0) that have R_pred's surface within
+    /// [`ARTEFACT_RADIUS`].
     pub artefact_score: f64,
     /// Connected pieces of R_pred.
     pub pieces: usize,
@@ -232,14 +233,16 @@ pub fn join_report(
         (mean(interface.iter().copied()), p95)
     };
 
-    // Artefacts: F's outer surface points with R_pred close by.
+    // Artefacts: F's outer surface points with R_pred close by. The band within the artefact
+    // radius of the true R is left out: there a restoration that meets the break exactly comes
+    // within the radius too (with the interface's 0.01 the truth itself scored 1.3 % on a vase).
     let f_points: Vec<Vec3> = sample_surface(fractured, samples, mix_seed(seed, 12))
         .iter()
         .map(|s| s.position)
         .collect();
     let outer: Vec<bool> = f_points
         .par_iter()
-        .filter(|&&p| truth_solid.closest_point(p).1 > INTERFACE_EPSILON)
+        .filter(|&&p| truth_solid.closest_point(p).1 > ARTEFACT_RADIUS)
         .map(|&p| predicted_solid.closest_point(p).1 <= ARTEFACT_RADIUS)
         .collect();
     let artefact_score = if outer.is_empty() {
@@ -621,7 +624,7 @@ mod tests {
         assert!(exact.overlap < 0.01, "{exact:?}");
         assert!(exact.interface_mean < 1e-3, "{exact:?}");
         assert!(exact.interface_p95 < 2e-3, "{exact:?}");
-        assert!(exact.artefact_score < 0.05, "{exact:?}");
+        assert_eq!(exact.artefact_score, 0.0, "{exact:?}");
         assert_eq!(exact.pieces, 1);
         // Pushed 0.05 into F: a large overlap, and the interface is 0.05 away.
         let shifted = restoration.mapped(|p| p - Vec3::new(0.05, 0.0, 0.0));

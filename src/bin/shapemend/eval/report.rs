@@ -369,7 +369,8 @@ impl EvalReport {
              Overlap: vol(R ∩ F) / vol(R) in %. Interface: distance from the true break interface \
              (true R's surface within {INTERFACE_EPSILON} of F) to the predicted R's surface, in % \
              of the longest side, mean and 95th percentile. Artefacts: share of F's outer surface \
-             with predicted R within {ARTEFACT_RADIUS}, in %. Means (medians in parentheses) over \
+             (farther than {ARTEFACT_RADIUS} from the true R, which itself scores 0) with \
+             predicted R within {ARTEFACT_RADIUS}, in %. Means (medians in parentheses) over \
              the restorations that were extracted.\n"
         );
         let _ = writeln!(
