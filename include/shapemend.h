@@ -131,6 +131,12 @@
 #define SHAPEMEND_OPT_TTT_EARLY_STOP 11
 
 /*
+ Integer option (extension): starts of the latent fit (1 to 64; default 4): each runs a third
+ of the fit's iterations and the one with the lowest fit loss runs on.
+ */
+#define SHAPEMEND_OPT_INFER_STARTS 12
+
+/*
  Float option: weight α of the pseudo-label term of test-time training (finite, >= 0).
  */
 #define SHAPEMEND_OPT_TTT_ALPHA 100
@@ -186,7 +192,7 @@
 /*
  ABI minor version: grows when functions, keys or codes are added.
  */
-#define SHAPEMEND_ABI_VERSION_MINOR 2
+#define SHAPEMEND_ABI_VERSION_MINOR 3
 
 /*
  `(major << 16) | minor` of the header the host compiled against.
@@ -459,7 +465,7 @@ void shapemend_model_free(struct shapemend_model *m);
 shapemend_status shapemend_options_new(struct shapemend_options **out);
 
 /*
- Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `_TTT_EARLY_STOP`); a float key, an
+ Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `_INFER_STARTS`); a float key, an
  unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT`, nothing changed.
  */
 shapemend_status shapemend_options_set_int(struct shapemend_options *o, uint32_t key, int64_t value);

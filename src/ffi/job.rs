@@ -865,9 +865,12 @@ mod tests {
             Err(SHAPEMEND_ERR_BAD_STATE)
         );
 
+        // The infer stage counts every start: 60 iterations plus a trial of 20 for each of the
+        // three further default starts.
+        let infer = 60 + 3 * 20;
         // shapemend_job_cancel from the callback's thread stops at the same point.
         let mut recorder = Recorder {
-            stop_after: Some(62),
+            stop_after: Some(infer + 2),
             cancel_job: Some(job),
             ..Recorder::default()
         };
@@ -875,8 +878,8 @@ mod tests {
             unsafe { shapemend_job_run(job, Some(record), recorder_ptr(&mut recorder)) },
             SHAPEMEND_CANCELLED
         );
-        assert_eq!(recorder.reports.len(), 62);
-        assert_eq!(recorder.reports[61].stage, SHAPEMEND_STAGE_TTT);
+        assert_eq!(recorder.reports.len(), infer + 2);
+        assert_eq!(recorder.reports[infer + 1].stage, SHAPEMEND_STAGE_TTT);
         // Sticky until the next run.
         assert_eq!(
             extract(job, SHAPEMEND_PART_COMPLETE),
@@ -889,12 +892,12 @@ mod tests {
             SHAPEMEND_OK
         );
         let reports = &recorder.reports;
-        assert_eq!(reports.len(), 60 + 8);
+        assert_eq!(reports.len(), infer + 8);
         for (i, r) in reports.iter().enumerate() {
-            let (stage, step, total) = if i < 60 {
-                (SHAPEMEND_STAGE_INFER, i, 60)
+            let (stage, step, total) = if i < infer {
+                (SHAPEMEND_STAGE_INFER, i, infer as u32)
             } else {
-                (SHAPEMEND_STAGE_TTT, i - 60, 8)
+                (SHAPEMEND_STAGE_TTT, i - infer, 8)
             };
             assert_eq!(
                 (r.stage, r.step as usize, r.total_steps),

@@ -9,8 +9,8 @@
 use crate::geometry::UpAxis;
 use crate::restore::join::SkinDepth;
 use crate::restore::options::{
-    MAX_GRID_RESOLUTION, MAX_ITERATIONS, MAX_POINTS_PER_ITERATION, MAX_SAMPLE_COUNT, MAX_THREADS,
-    MIN_GRID_RESOLUTION, RestoreOptions,
+    MAX_GRID_RESOLUTION, MAX_INFER_STARTS, MAX_ITERATIONS, MAX_POINTS_PER_ITERATION,
+    MAX_SAMPLE_COUNT, MAX_THREADS, MIN_GRID_RESOLUTION, RestoreOptions,
 };
 
 use super::guard::{check_out, guard, guard_void, write_out};
@@ -45,6 +45,9 @@ pub const SHAPEMEND_OPT_KEEP_ALL_PIECES: u32 = 10;
 /// Integer option (extension): 1 (default) stops test-time training when its loss on held-back
 /// samples stops falling and keeps the best state; 0 runs every step.
 pub const SHAPEMEND_OPT_TTT_EARLY_STOP: u32 = 11;
+/// Integer option (extension): starts of the latent fit (1 to 64; default 4): each runs a third
+/// of the fit's iterations and the one with the lowest fit loss runs on.
+pub const SHAPEMEND_OPT_INFER_STARTS: u32 = 12;
 /// Float option: weight α of the pseudo-label term of test-time training (finite, >= 0).
 pub const SHAPEMEND_OPT_TTT_ALPHA: u32 = 100;
 /// Float option: offset of the restoration surface in caller units; negative shrinks it so a
@@ -68,6 +71,7 @@ const _: () = assert!(
         && MIN_GRID_RESOLUTION == 8
         && MAX_GRID_RESOLUTION == 1025
         && MAX_SAMPLE_COUNT == 1 << 24
+        && MAX_INFER_STARTS == 64
 );
 
 /// An opaque set of restore settings.
@@ -124,6 +128,7 @@ impl shapemend_options {
             SHAPEMEND_OPT_JOIN_FRACTURE => o.join_fracture = switch("JOIN_FRACTURE", value)?,
             SHAPEMEND_OPT_KEEP_ALL_PIECES => o.keep_all_pieces = switch("KEEP_ALL_PIECES", value)?,
             SHAPEMEND_OPT_TTT_EARLY_STOP => o.ttt_early_stop = switch("TTT_EARLY_STOP", value)?,
+            SHAPEMEND_OPT_INFER_STARTS => o.infer_starts = count("INFER_STARTS", value)?,
             key if float_key(key) => {
                 return Err(FfiError::invalid(format!(
                     "option {key} takes a float: use shapemend_options_set_float"
@@ -186,7 +191,7 @@ impl shapemend_options {
 }
 
 fn int_key(key: u32) -> bool {
-    (SHAPEMEND_OPT_THREADS..=SHAPEMEND_OPT_TTT_EARLY_STOP).contains(&key)
+    (SHAPEMEND_OPT_THREADS..=SHAPEMEND_OPT_INFER_STARTS).contains(&key)
 }
 
 fn float_key(key: u32) -> bool {
@@ -207,7 +212,7 @@ pub unsafe extern "C" fn shapemend_options_new(
     })
 }
 
-/// Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `_TTT_EARLY_STOP`); a float key, an
+/// Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `_INFER_STARTS`); a float key, an
 /// unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT`, nothing changed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_options_set_int(
@@ -292,6 +297,7 @@ mod tests {
             (SHAPEMEND_OPT_JOIN_FRACTURE, 0),
             (SHAPEMEND_OPT_KEEP_ALL_PIECES, 1),
             (SHAPEMEND_OPT_TTT_EARLY_STOP, 0),
+            (SHAPEMEND_OPT_INFER_STARTS, 2),
         ] {
             assert_eq!(set_int(key, value), SHAPEMEND_OK, "key {key}");
         }
@@ -325,6 +331,7 @@ mod tests {
             },
             keep_all_pieces: true,
             ttt_early_stop: false,
+            infer_starts: 2,
         };
         assert_eq!(unsafe { &*o }.options, want);
         // 0 switches the cut off, a negative depth leaves it to the model again.
@@ -361,7 +368,9 @@ mod tests {
             (SHAPEMEND_OPT_TTT_ALPHA, 1),
             (0, 1),
             (SHAPEMEND_OPT_TTT_EARLY_STOP, 3),
-            (12, 1),
+            (SHAPEMEND_OPT_INFER_STARTS, 0),
+            (SHAPEMEND_OPT_INFER_STARTS, MAX_INFER_STARTS as i64 + 1),
+            (13, 1),
             (99, 1),
             (u32::MAX, 1),
         ] {

@@ -5,6 +5,11 @@
 //! observed samples, half inside F and half outside (with replacement, as the reference's random
 //! indices), and minimises the four-term loss of [`crate::model::loss::fit_loss`] with the
 //! reference weights (see [`FitLossWeights`] for the point-count quirk).
+//!
+//! **Ours: several starts.** The reference starts once near the mean code. With
+//! [`FitConfig::starts`] > 1 further starts from wider random codes each run a few iterations,
+//! and the one with the lowest fit loss runs on: on Dataset-1 bottles the single start ended in
+//! a short, wide bottle for 4 of 10 tall ones (models/README.md, "Several starts").
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -126,7 +131,30 @@ pub struct FitConfig {
     /// Which implementation runs the fit.
     #[serde(default)]
     pub kernel: Kernel,
+    /// Initial codes tried (1: the reference's single start near the mean code). Every start
+    /// runs `start_iterations`; the one with the lowest mean loss over the second half of them
+    /// runs on to `iterations`.
+    #[serde(default = "one_start")]
+    pub starts: usize,
+    /// Standard deviation of the codes of every start but the first (which uses `init_std`):
+    /// far enough from the mean code to reach the class's other modes.
+    #[serde(default = "default_start_std")]
+    pub start_std: f32,
+    /// Iterations each start runs before the best one is kept (at most `iterations`).
+    #[serde(default)]
+    pub start_iterations: usize,
 }
+
+fn one_start() -> usize {
+    1
+}
+
+fn default_start_std() -> f32 {
+    DEFAULT_START_STD
+}
+
+/// Default [`FitConfig::start_std`].
+pub const DEFAULT_START_STD: f32 = 0.3;
 
 impl Default for FitConfig {
     fn default() -> Self {
@@ -139,6 +167,9 @@ impl Default for FitConfig {
             seed: 0,
             weights: FitLossWeights::default(),
             kernel: Kernel::Auto,
+            starts: 1,
+            start_std: DEFAULT_START_STD,
+            start_iterations: 0,
         }
     }
 }
@@ -188,11 +219,11 @@ impl Draw {
 /// order of [`LatentCodes::init`], so both kernels start from the same codes).
 fn initial_codes(
     architecture: &ShapeDecoderConfig,
-    config: &FitConfig,
+    std: f32,
     rng: &mut ChaCha8Rng,
 ) -> Result<Latents, OptimiseError> {
-    let normal = Normal::new(0.0f32, config.init_std)
-        .map_err(|e| OptimiseError::InvalidConfig(e.to_string()))?;
+    let normal =
+        Normal::new(0.0f32, std).map_err(|e| OptimiseError::InvalidConfig(e.to_string()))?;
     let mut draw = |dim: usize| (0..dim).map(|_| normal.sample(rng)).collect();
     Ok(Latents {
         complete: draw(architecture.complete.latent_dim),
@@ -225,6 +256,8 @@ pub fn fit_latents(
 
 /// [`fit_latents`], returning the engine that holds the fitted codes (row 0) on the model's
 /// networks, so that a restore evaluates them without building another.
+///
+/// With several [`FitConfig::starts`] the progress total counts every start's iterations.
 pub fn fit_latents_engine(
     model: &ShapeDecoder,
     observed: &ObservedSamples,
@@ -238,40 +271,121 @@ pub fn fit_latents_engine(
             "points_per_iteration must be at least 2 and learning_rate positive".into(),
         ));
     }
+    if config.starts == 0 || !(config.start_std.is_finite() && config.start_std >= 0.0) {
+        return Err(OptimiseError::InvalidConfig(
+            "starts must be at least 1 and start_std finite and not negative".into(),
+        ));
+    }
     let (inside, outside) = observed.split()?;
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let start = initial_codes(&model.config(), config, &mut rng)?;
     let sides = Sides {
         observed,
         inside: &inside,
         outside: &outside,
     };
-    let mut engine = Engine::new(
-        model,
-        std::slice::from_ref(&start),
-        config.kernel,
-        GradientScope::LatentsOnly,
-    )?;
-    let mut draw = Draw::default();
-    for iteration in 0..config.iterations {
-        draw.balanced(sides, config.points_per_iteration, &mut rng);
-        let objective = Objective::Fit {
-            fractured: &draw.fractured,
-            weights: config.weights,
-        };
-        let rates = Rates {
-            network: 0.0,
-            code: fit_learning_rate(config, iteration),
-        };
-        let report = engine.step(&[0], &draw.xyz, &objective, rates, None)?;
-        if !report.total.is_finite() {
-            return Err(OptimiseError::Diverged(iteration + 1));
-        }
-        if !progress(iteration + 1, config.iterations, report.total) {
-            return Err(OptimiseError::Cancelled);
+    // Short runs from every start, compared by the fit loss itself (no ground truth): the
+    // mean code alone lands some shapes in a wrong mode of the class (a short, wide bottle for
+    // a tall, narrow one) whose break network then carves a sleeve around F.
+    let trial = if config.starts > 1 {
+        config.start_iterations.min(config.iterations)
+    } else {
+        0
+    };
+    let total = config.iterations + (config.starts - 1) * trial;
+    let mut done = 0;
+    let mut best: Option<(f64, FitRun)> = None;
+    for start in 0..config.starts {
+        let mut run = FitRun::new(model, config, start)?;
+        let tail = run.iterate(sides, config, trial, &mut done, total, progress)?;
+        if best.as_ref().is_none_or(|(lowest, _)| tail < *lowest) {
+            best = Some((tail, run));
         }
     }
-    Ok(engine)
+    let (_, mut run) = best.expect("at least one start");
+    run.iterate(sides, config, config.iterations, &mut done, total, progress)?;
+    Ok(run.engine)
+}
+
+/// One start of the latent fit: its engine, draws and iteration count.
+struct FitRun {
+    engine: Engine,
+    rng: ChaCha8Rng,
+    draw: Draw,
+    iteration: usize,
+}
+
+impl FitRun {
+    /// Start `index`: the first from `init_std` and the config's seed (the reference's single
+    /// start), the others from `start_std` and their own derived seeds.
+    fn new(model: &ShapeDecoder, config: &FitConfig, index: usize) -> Result<Self, OptimiseError> {
+        let (seed, std) = if index == 0 {
+            (config.seed, config.init_std)
+        } else {
+            let derived = config.seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            (derived, config.start_std)
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let start = initial_codes(&model.config(), std, &mut rng)?;
+        let engine = Engine::new(
+            model,
+            std::slice::from_ref(&start),
+            config.kernel,
+            GradientScope::LatentsOnly,
+        )?;
+        Ok(Self {
+            engine,
+            rng,
+            draw: Draw::default(),
+            iteration: 0,
+        })
+    }
+
+    /// Runs on until iteration `until` (0-based count, the rate schedule of the whole fit);
+    /// returns the mean loss over the second half of the iterations run in this call.
+    fn iterate(
+        &mut self,
+        sides: Sides<'_>,
+        config: &FitConfig,
+        until: usize,
+        done: &mut usize,
+        total: usize,
+        progress: &mut dyn FnMut(usize, usize, f32) -> bool,
+    ) -> Result<f64, OptimiseError> {
+        let first = self.iteration;
+        let tail_from = first + (until.saturating_sub(first)) / 2;
+        let (mut tail, mut tail_count) = (0.0f64, 0usize);
+        while self.iteration < until {
+            self.draw
+                .balanced(sides, config.points_per_iteration, &mut self.rng);
+            let objective = Objective::Fit {
+                fractured: &self.draw.fractured,
+                weights: config.weights,
+            };
+            let rates = Rates {
+                network: 0.0,
+                code: fit_learning_rate(config, self.iteration),
+            };
+            let report = self
+                .engine
+                .step(&[0], &self.draw.xyz, &objective, rates, None)?;
+            if !report.total.is_finite() {
+                return Err(OptimiseError::Diverged(*done + 1));
+            }
+            if self.iteration >= tail_from {
+                tail += f64::from(report.total);
+                tail_count += 1;
+            }
+            self.iteration += 1;
+            *done += 1;
+            if !progress(*done, total, report.total) {
+                return Err(OptimiseError::Cancelled);
+            }
+        }
+        Ok(if tail_count > 0 {
+            tail / tail_count as f64
+        } else {
+            f64::INFINITY
+        })
+    }
 }
 
 /// The observed samples split by side of F.
@@ -424,11 +538,83 @@ pub(crate) mod tests {
             fused,
             initial_codes(
                 &model.config(),
-                &quick_fit(),
+                quick_fit().init_std,
                 &mut ChaCha8Rng::seed_from_u64(3)
             )
             .unwrap()
         );
+    }
+
+    #[test]
+    fn several_starts_try_each_and_continue_the_one_with_the_lowest_loss() {
+        let (model, _) = trained_tiny();
+        let observed = observed_sphere();
+        let (starts, trial) = (3, 40);
+        let config = FitConfig {
+            starts,
+            start_iterations: trial,
+            start_std: 1.0,
+            ..quick_fit()
+        };
+        let mut steps = Vec::new();
+        let engine = fit_latents_engine(model, &observed, &config, &mut |step, total, loss| {
+            steps.push((step, total, loss));
+            true
+        })
+        .unwrap();
+        let total = config.iterations + (starts - 1) * trial;
+        assert_eq!(steps.len(), total);
+        assert!(
+            steps
+                .iter()
+                .enumerate()
+                .all(|(i, &(step, all, _))| step == i + 1 && all == total)
+        );
+        // Each start's trial is one block of the progress; its second half decides.
+        let tail = |start: usize| -> f64 {
+            let block = &steps[start * trial + trial / 2..(start + 1) * trial];
+            block.iter().map(|s| f64::from(s.2)).sum::<f64>() / block.len() as f64
+        };
+        let winner = (0..starts)
+            .min_by(|&a, &b| tail(a).total_cmp(&tail(b)))
+            .unwrap();
+        // The result is that start run alone to the end: the trial pauses it, nothing else.
+        let (inside, outside) = observed.split().unwrap();
+        let sides = Sides {
+            observed: &observed,
+            inside: &inside,
+            outside: &outside,
+        };
+        let mut alone = FitRun::new(model, &config, winner).unwrap();
+        let mut done = 0;
+        alone
+            .iterate(
+                sides,
+                &config,
+                config.iterations,
+                &mut done,
+                total,
+                &mut |_, _, _| true,
+            )
+            .unwrap();
+        assert_eq!(engine.latents_of(0), alone.engine.latents_of(0));
+        // The starts really differ: the wide ones begin far from the mean code.
+        assert!(tail(1) != tail(0) && tail(2) != tail(0));
+        for bad in [
+            FitConfig {
+                starts: 0,
+                ..quick_fit()
+            },
+            FitConfig {
+                start_std: f32::NAN,
+                ..quick_fit()
+            },
+        ] {
+            assert!(matches!(
+                fit_latents(model, &observed, &bad, &mut |_, _, _| true),
+                Err(OptimiseError::InvalidConfig(_))
+            ));
+        }
     }
 
     #[test]

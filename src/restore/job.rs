@@ -369,6 +369,8 @@ impl<'m> RestoreJob<'m> {
             learning_rate: self.options.infer_learning_rate,
             seed: self.options.seed,
             kernel: self.options.kernel,
+            starts: self.options.infer_starts,
+            start_iterations: self.options.infer_iterations / 3,
             ..FitConfig::default()
         };
         let started = Instant::now();
@@ -774,9 +776,11 @@ mod tests {
             p.loss.is_finite()
         })
         .unwrap();
-        assert_eq!(stages.len(), 150 + 20);
-        assert_eq!(stages[0], (Stage::Infer, 0, 150));
-        assert_eq!(stages[169], (Stage::Ttt, 19, 20));
+        // The default four starts: 150 iterations and a trial of 50 for each further start.
+        let infer = 150 + 3 * 50;
+        assert_eq!(stages.len(), infer + 20);
+        assert_eq!(stages[0], (Stage::Infer, 0, infer));
+        assert_eq!(stages[infer + 19], (Stage::Ttt, 19, 20));
         let restoration = job.extract(Part::Restoration, &mut keep_going).unwrap();
         assert_printable_near_input(&restoration, &input);
         let bbox = input.bbox();

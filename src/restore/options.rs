@@ -81,6 +81,10 @@ pub struct RestoreOptions {
     /// Stop test-time training when the loss on held-back observed points stops falling and
     /// keep its best state ([`super::ttt`]); off runs every step and keeps the last.
     pub ttt_early_stop: bool,
+    /// Starts of the latent fit ([`FitConfig::starts`]): each runs a third of
+    /// `infer_iterations` and the one with the lowest fit loss runs on; 1 is the reference's
+    /// single start.
+    pub infer_starts: usize,
 }
 
 /// Latent-fit iterations of the interactive settings (reference 1600).
@@ -93,6 +97,11 @@ pub const FAST_POINTS_PER_ITERATION: usize = 4096;
 pub const FAST_GRID_RESOLUTION: usize = 129;
 /// Samples drawn from a fractured mesh by the interactive settings.
 pub const FAST_SAMPLE_COUNT: usize = 100_000;
+/// Latent-fit starts of the interactive settings (reference 1; models/README.md, "Several
+/// starts").
+pub const FAST_INFER_STARTS: usize = 4;
+/// Most latent-fit starts a job accepts.
+pub const MAX_INFER_STARTS: usize = 64;
 /// Peak test-time training rate of the interactive settings (reference 5e-3 over 3000 steps;
 /// with 60 steps and a 6-step warm-up that rate wrecks the fitted networks: on the shipped mug
 /// example CD(R) ×1e-4 was empty at 5e-3, 145 at 1e-3, 73 at 2e-4 against 106 without TTT).
@@ -106,6 +115,7 @@ impl Default for RestoreOptions {
             points_per_iteration: FAST_POINTS_PER_ITERATION,
             grid_resolution: FAST_GRID_RESOLUTION,
             sample_count: FAST_SAMPLE_COUNT,
+            infer_starts: FAST_INFER_STARTS,
             ttt_learning_rate: FAST_TTT_LEARNING_RATE,
             ..Self::reference()
         }
@@ -139,6 +149,7 @@ impl RestoreOptions {
             join: JoinConfig::default(),
             keep_all_pieces: false,
             ttt_early_stop: true,
+            infer_starts: fit.starts,
         }
     }
 }
@@ -147,7 +158,8 @@ impl RestoreOptions {
     /// Checks every setting against its range (the C API's, docs/C_API.md §4): threads ≤
     /// [`MAX_THREADS`], 1 ≤ fit iterations ≤ [`MAX_ITERATIONS`], TTT steps ≤ [`MAX_ITERATIONS`],
     /// 2 ≤ points per iteration ≤ [`MAX_POINTS_PER_ITERATION`], grid
-    /// [`MIN_GRID_RESOLUTION`]..=[`MAX_GRID_RESOLUTION`], 2 ≤ samples ≤ [`MAX_SAMPLE_COUNT`],
+    /// [`MIN_GRID_RESOLUTION`]..=[`MAX_GRID_RESOLUTION`], 1 ≤ fit starts ≤ [`MAX_INFER_STARTS`],
+    /// 2 ≤ samples ≤ [`MAX_SAMPLE_COUNT`],
     /// α finite and ≥ 0, the clearance finite, learning rates in (0, [`MAX_LEARNING_RATE`]], and
     /// the join's sliver, ramp, margin and skin depth finite (sliver ≥ 0, ramp and depth > 0).
     pub fn validate(&self) -> Result<(), InvalidOptions> {
@@ -162,6 +174,7 @@ impl RestoreOptions {
         };
         count("threads", self.threads, 0, MAX_THREADS)?;
         count("infer_iterations", self.infer_iterations, 1, MAX_ITERATIONS)?;
+        count("infer_starts", self.infer_starts, 1, MAX_INFER_STARTS)?;
         count("ttt_iterations", self.ttt_iterations, 0, MAX_ITERATIONS)?;
         count(
             "points_per_iteration",

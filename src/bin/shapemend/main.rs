@@ -293,6 +293,10 @@ enum Command {
         /// Latent-fit iterations.
         #[arg(long)]
         iterations: Option<usize>,
+        /// Latent-fit starts: each runs a third of the iterations and the one with the lowest
+        /// fit loss runs on (default 4; 1 with --reference).
+        #[arg(long)]
+        starts: Option<usize>,
         /// Test-time-training steps.
         #[arg(long)]
         ttt_iterations: Option<usize>,
@@ -375,6 +379,9 @@ enum Command {
         /// Latent-fit iterations (default: the interactive setting).
         #[arg(long)]
         iterations: Option<usize>,
+        /// Latent-fit starts (default: the interactive setting, 4).
+        #[arg(long)]
+        starts: Option<usize>,
         /// Test-time-training steps (default: the interactive setting).
         #[arg(long)]
         ttt_iterations: Option<usize>,
@@ -696,6 +703,7 @@ fn run(command: Command) -> CliResult {
             complete,
             no_ttt,
             iterations,
+            starts,
             ttt_iterations,
             resolution,
             clearance,
@@ -724,6 +732,7 @@ fn run(command: Command) -> CliResult {
                 up_axis: up,
                 clearance,
                 infer_iterations: iterations.unwrap_or(defaults.infer_iterations),
+                infer_starts: starts.unwrap_or(defaults.infer_starts),
                 ttt_iterations: if no_ttt {
                     0
                 } else {
@@ -760,6 +769,7 @@ fn run(command: Command) -> CliResult {
             baseline,
             deepmend,
             iterations,
+            starts,
             ttt_iterations,
             resolution,
             seed,
@@ -801,6 +811,7 @@ fn run(command: Command) -> CliResult {
             let defaults = RestoreOptions::default();
             let options = RestoreOptions {
                 infer_iterations: iterations.unwrap_or(defaults.infer_iterations),
+                infer_starts: starts.unwrap_or(defaults.infer_starts),
                 ttt_iterations: ttt_iterations.unwrap_or(defaults.ttt_iterations),
                 grid_resolution: resolution.unwrap_or(defaults.grid_resolution),
                 join_fracture: !no_join,
