@@ -131,8 +131,9 @@
 #define SHAPEMEND_OPT_TTT_EARLY_STOP 11
 
 /*
- Integer option (extension): starts of the latent fit (1 to 64; default 4): each runs a third
- of the fit's iterations and the one with the lowest fit loss runs on.
+ Integer option (extension): starts of the latent fit (1 to 64): each runs a third of the
+ fit's iterations and the one with the lowest fit loss runs on; 0 (default) follows the model
+ file's recommendation for its class (1 without one).
  */
 #define SHAPEMEND_OPT_INFER_STARTS 12
 

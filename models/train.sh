@@ -34,14 +34,16 @@ resume=()
 # Per-class departures from the recipe, chosen by measurement (models/README.md, "The recipe"):
 # the vase and the bottle train 4x as long (16,000 steps; 8 validation shapes every 50 epochs),
 # about 67 and 51 min on one thread; the table and the chair train 1024 shapes for 6144 steps
-# (17-19 min), the table recommending the join's skin cut at depth 0.05 to its restores. The
-# baseline and DeepMend columns train with the same flags (the skin cut is ours only).
+# (17-19 min), the table recommending the join's skin cut at depth 0.05 to its restores, the vase
+# and the bottle four latent-fit starts. The baseline and DeepMend columns train with the same
+# flags (the skin cut and the starts are ours only).
 class_flags() {
   case "$1" in
     vase|bottle) echo --epochs 500 --lr-halving 125 --validate-every 50 --validation-shapes 8 ;;
     table|chair) echo --shapes 1024 --epochs 48 --lr-halving 32 --validate-every 12 --validation-shapes 8 ;;
   esac
   [ "$kind:$1" = shipped:table ] && echo --join-skin-depth 0.05
+  case "$kind:$1" in shipped:vase|shipped:bottle|shipped:chair) echo --infer-starts 4 ;; esac
   return 0
 }
 train_one() {

@@ -499,6 +499,7 @@ mod tests {
                 .unwrap()
                 .with_restore_defaults(RestoreDefaults {
                     join_skin_depth: Some(0.05),
+                    infer_starts: Some(4),
                 })
                 .unwrap()
                 .save_to_bytes()
@@ -519,20 +520,21 @@ mod tests {
             unsafe { shapemend_options_set_float(chosen, SHAPEMEND_OPT_JOIN_SKIN_DEPTH, 0.0) },
             SHAPEMEND_OK
         );
-        for (model, options, want) in [
-            (table, null(), SkinDepth::Depth(0.05)),
-            (plain, null(), SkinDepth::Off),
-            (table, chosen.cast_const(), SkinDepth::Off),
+        assert_eq!(
+            unsafe { shapemend_options_set_int(chosen, SHAPEMEND_OPT_INFER_STARTS, 2) },
+            SHAPEMEND_OK
+        );
+        for (model, options, want, starts) in [
+            (table, null(), SkinDepth::Depth(0.05), 4),
+            (plain, null(), SkinDepth::Off, 1),
+            (table, chosen.cast_const(), SkinDepth::Off, 2),
         ] {
             let job = new_job(model, options);
-            let depth = unsafe { &*job }
-                .engine
-                .lock()
-                .unwrap()
-                .options()
-                .join
-                .skin_depth;
-            assert_eq!(depth, want);
+            let chosen = unsafe { &*job }.engine.lock().unwrap().options().clone();
+            assert_eq!(
+                (chosen.join.skin_depth, chosen.infer_starts),
+                (want, starts)
+            );
             unsafe { shapemend_job_free(job) };
         }
         unsafe {
@@ -835,6 +837,10 @@ mod tests {
     fn a_run_reports_every_step_cancels_and_runs_again() {
         let model = load_model();
         let options = quick_options(4, 8);
+        assert_eq!(
+            unsafe { shapemend_options_set_int(options, SHAPEMEND_OPT_INFER_STARTS, 4) },
+            SHAPEMEND_OK
+        );
         let job = new_job(model, options);
         // The job keeps its own copy of the options and the model's networks.
         unsafe {
@@ -866,7 +872,7 @@ mod tests {
         );
 
         // The infer stage counts every start: 60 iterations plus a trial of 20 for each of the
-        // three further default starts.
+        // three further starts.
         let infer = 60 + 3 * 20;
         // shapemend_job_cancel from the callback's thread stops at the same point.
         let mut recorder = Recorder {

@@ -45,8 +45,9 @@ pub const SHAPEMEND_OPT_KEEP_ALL_PIECES: u32 = 10;
 /// Integer option (extension): 1 (default) stops test-time training when its loss on held-back
 /// samples stops falling and keeps the best state; 0 runs every step.
 pub const SHAPEMEND_OPT_TTT_EARLY_STOP: u32 = 11;
-/// Integer option (extension): starts of the latent fit (1 to 64; default 4): each runs a third
-/// of the fit's iterations and the one with the lowest fit loss runs on.
+/// Integer option (extension): starts of the latent fit (1 to 64): each runs a third of the
+/// fit's iterations and the one with the lowest fit loss runs on; 0 (default) follows the model
+/// file's recommendation for its class (1 without one).
 pub const SHAPEMEND_OPT_INFER_STARTS: u32 = 12;
 /// Float option: weight α of the pseudo-label term of test-time training (finite, >= 0).
 pub const SHAPEMEND_OPT_TTT_ALPHA: u32 = 100;
@@ -368,7 +369,7 @@ mod tests {
             (SHAPEMEND_OPT_TTT_ALPHA, 1),
             (0, 1),
             (SHAPEMEND_OPT_TTT_EARLY_STOP, 3),
-            (SHAPEMEND_OPT_INFER_STARTS, 0),
+            (SHAPEMEND_OPT_INFER_STARTS, -1),
             (SHAPEMEND_OPT_INFER_STARTS, MAX_INFER_STARTS as i64 + 1),
             (13, 1),
             (99, 1),

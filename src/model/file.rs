@@ -100,6 +100,9 @@ pub struct TrainingSummary {
     pub seed: u64,
 }
 
+/// Most fit starts a file may recommend (the restore options' own limit).
+pub const MAX_RECOMMENDED_STARTS: usize = 64;
+
 /// Restore settings the model recommends for its class, chosen by measurement when it was
 /// trained; a restore follows them unless the caller sets the setting. Files without them
 /// (every file before they existed) recommend nothing, and restore with the built-in defaults.
@@ -109,6 +112,9 @@ pub struct RestoreDefaults {
     /// (docs/METHOD.md §8); `None`: no cut beyond the sliver.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub join_skin_depth: Option<f32>,
+    /// Starts of the latent fit (docs/METHOD.md §4); `None`: one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub infer_starts: Option<usize>,
 }
 
 impl RestoreDefaults {
@@ -117,12 +123,19 @@ impl RestoreDefaults {
         *self == Self::default()
     }
 
-    /// The recommendations if every value is usable (a depth finite and positive), else a
-    /// message naming the bad one.
+    /// The recommendations if every value is usable (a depth finite and positive, 1 to 64
+    /// starts), else a message naming the bad one.
     pub fn check(&self) -> Result<(), String> {
-        match self.join_skin_depth {
-            Some(depth) if !(depth.is_finite() && depth > 0.0) => Err(format!(
+        if let Some(depth) = self.join_skin_depth
+            && !(depth.is_finite() && depth > 0.0)
+        {
+            return Err(format!(
                 "recommended join skin depth must be finite and positive, not {depth}"
+            ));
+        }
+        match self.infer_starts {
+            Some(starts) if !(1..=MAX_RECOMMENDED_STARTS).contains(&starts) => Err(format!(
+                "recommended fit starts must be between 1 and {MAX_RECOMMENDED_STARTS}, not {starts}"
             )),
             _ => Ok(()),
         }
@@ -685,10 +698,12 @@ mod tests {
         assert!(!header_json(&plain_bytes).contains("restore_defaults"));
         let recommends = RestoreDefaults {
             join_skin_depth: Some(0.05),
+            infer_starts: Some(4),
         };
         let table = plain.with_restore_defaults(recommends).unwrap();
         let bytes = table.save_to_bytes().unwrap();
         assert!(header_json(&bytes).contains("\"join_skin_depth\":0.05"));
+        assert!(header_json(&bytes).contains("\"infer_starts\":4"));
         let loaded = ModelFile::load_from_bytes(&bytes, &device()).unwrap();
         assert_eq!(loaded.header().restore_defaults, recommends);
         assert_eq!(
@@ -698,10 +713,19 @@ mod tests {
                 .restore_defaults,
             RestoreDefaults::default()
         );
-        let refused = model_file(&small_config()).with_restore_defaults(RestoreDefaults {
-            join_skin_depth: Some(f32::INFINITY),
-        });
-        assert!(matches!(refused, Err(ModelFileError::Format(_))));
+        for bad in [
+            RestoreDefaults {
+                join_skin_depth: Some(f32::INFINITY),
+                ..RestoreDefaults::default()
+            },
+            RestoreDefaults {
+                infer_starts: Some(0),
+                ..RestoreDefaults::default()
+            },
+        ] {
+            let refused = model_file(&small_config()).with_restore_defaults(bad);
+            assert!(matches!(refused, Err(ModelFileError::Format(_))));
+        }
     }
 
     #[test]

@@ -369,7 +369,8 @@ impl<'m> RestoreJob<'m> {
             learning_rate: self.options.infer_learning_rate,
             seed: self.options.seed,
             kernel: self.options.kernel,
-            starts: self.options.infer_starts,
+            // Left to a model that was never asked (bare networks): one start.
+            starts: self.options.infer_starts.max(1),
             start_iterations: self.options.infer_iterations / 3,
             ..FitConfig::default()
         };
@@ -768,7 +769,11 @@ mod tests {
         let (model, _) = trained_tiny();
         let before = model.named_tensors();
         let input = caller_broken_sphere();
-        let mut job = RestoreJob::new(model, quick_options());
+        let options = RestoreOptions {
+            infer_starts: 4,
+            ..quick_options()
+        };
+        let mut job = RestoreJob::new(model, options);
         job.set_fractured_mesh(&input).unwrap();
         let mut stages = Vec::new();
         job.run(&mut |p: &Progress| {
@@ -776,7 +781,7 @@ mod tests {
             p.loss.is_finite()
         })
         .unwrap();
-        // The default four starts: 150 iterations and a trial of 50 for each further start.
+        // Four starts: 150 iterations and a trial of 50 for each further start.
         let infer = 150 + 3 * 50;
         assert_eq!(stages.len(), infer + 20);
         assert_eq!(stages[0], (Stage::Infer, 0, infer));

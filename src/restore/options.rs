@@ -83,7 +83,8 @@ pub struct RestoreOptions {
     pub ttt_early_stop: bool,
     /// Starts of the latent fit ([`FitConfig::starts`]): each runs a third of
     /// `infer_iterations` and the one with the lowest fit loss runs on; 1 is the reference's
-    /// single start.
+    /// single start. [`INFER_STARTS_FROM_MODEL`] (0, the default) takes the model file's
+    /// recommendation (one start without one), filled in by [`Self::for_model`].
     pub infer_starts: usize,
 }
 
@@ -97,11 +98,11 @@ pub const FAST_POINTS_PER_ITERATION: usize = 4096;
 pub const FAST_GRID_RESOLUTION: usize = 129;
 /// Samples drawn from a fractured mesh by the interactive settings.
 pub const FAST_SAMPLE_COUNT: usize = 100_000;
-/// Latent-fit starts of the interactive settings (reference 1; models/README.md, "Several
-/// starts").
-pub const FAST_INFER_STARTS: usize = 4;
+/// [`RestoreOptions::infer_starts`] of the interactive settings: the model's recommendation
+/// (models/README.md, "Several starts": the shipped vase, bottle and chair recommend 4).
+pub const INFER_STARTS_FROM_MODEL: usize = 0;
 /// Most latent-fit starts a job accepts.
-pub const MAX_INFER_STARTS: usize = 64;
+pub const MAX_INFER_STARTS: usize = crate::model::file::MAX_RECOMMENDED_STARTS;
 /// Peak test-time training rate of the interactive settings (reference 5e-3 over 3000 steps;
 /// with 60 steps and a 6-step warm-up that rate wrecks the fitted networks: on the shipped mug
 /// example CD(R) ×1e-4 was empty at 5e-3, 145 at 1e-3, 73 at 2e-4 against 106 without TTT).
@@ -115,7 +116,7 @@ impl Default for RestoreOptions {
             points_per_iteration: FAST_POINTS_PER_ITERATION,
             grid_resolution: FAST_GRID_RESOLUTION,
             sample_count: FAST_SAMPLE_COUNT,
-            infer_starts: FAST_INFER_STARTS,
+            infer_starts: INFER_STARTS_FROM_MODEL,
             ttt_learning_rate: FAST_TTT_LEARNING_RATE,
             ..Self::reference()
         }
@@ -158,7 +159,7 @@ impl RestoreOptions {
     /// Checks every setting against its range (the C API's, docs/C_API.md §4): threads ≤
     /// [`MAX_THREADS`], 1 ≤ fit iterations ≤ [`MAX_ITERATIONS`], TTT steps ≤ [`MAX_ITERATIONS`],
     /// 2 ≤ points per iteration ≤ [`MAX_POINTS_PER_ITERATION`], grid
-    /// [`MIN_GRID_RESOLUTION`]..=[`MAX_GRID_RESOLUTION`], 1 ≤ fit starts ≤ [`MAX_INFER_STARTS`],
+    /// [`MIN_GRID_RESOLUTION`]..=[`MAX_GRID_RESOLUTION`], fit starts ≤ [`MAX_INFER_STARTS`],
     /// 2 ≤ samples ≤ [`MAX_SAMPLE_COUNT`],
     /// α finite and ≥ 0, the clearance finite, learning rates in (0, [`MAX_LEARNING_RATE`]], and
     /// the join's sliver, ramp, margin and skin depth finite (sliver ≥ 0, ramp and depth > 0).
@@ -174,7 +175,7 @@ impl RestoreOptions {
         };
         count("threads", self.threads, 0, MAX_THREADS)?;
         count("infer_iterations", self.infer_iterations, 1, MAX_ITERATIONS)?;
-        count("infer_starts", self.infer_starts, 1, MAX_INFER_STARTS)?;
+        count("infer_starts", self.infer_starts, 0, MAX_INFER_STARTS)?;
         count("ttt_iterations", self.ttt_iterations, 0, MAX_ITERATIONS)?;
         count(
             "points_per_iteration",
@@ -238,10 +239,13 @@ impl RestoreOptions {
     }
 
     /// These options with the model's recommendations filled in where they are left to the
-    /// model ([`SkinDepth::Model`]); what the caller chose stays.
+    /// model ([`SkinDepth::Model`], [`INFER_STARTS_FROM_MODEL`]); what the caller chose stays.
     pub fn for_model(&self, recommended: &RestoreDefaults) -> Self {
         let mut options = self.clone();
         options.join.skin_depth = options.join.skin_depth.resolve(recommended.join_skin_depth);
+        if options.infer_starts == INFER_STARTS_FROM_MODEL {
+            options.infer_starts = recommended.infer_starts.unwrap_or(1);
+        }
         options
     }
 }
@@ -312,7 +316,26 @@ mod tests {
     fn the_model_fills_in_only_what_is_left_to_it() {
         let recommends = |depth| RestoreDefaults {
             join_skin_depth: depth,
+            infer_starts: None,
         };
+        // Starts: the model's count where left to it, one without a recommendation.
+        let four = RestoreDefaults {
+            infer_starts: Some(4),
+            ..RestoreDefaults::default()
+        };
+        assert_eq!(RestoreOptions::default().for_model(&four).infer_starts, 4);
+        assert_eq!(
+            RestoreOptions::default()
+                .for_model(&RestoreDefaults::default())
+                .infer_starts,
+            1
+        );
+        let two = RestoreOptions {
+            infer_starts: 2,
+            ..Default::default()
+        };
+        assert_eq!(two.for_model(&four).infer_starts, 2);
+        assert_eq!(RestoreOptions::reference().for_model(&four).infer_starts, 1);
         let with = |skin_depth| RestoreOptions {
             join: JoinConfig {
                 skin_depth,
@@ -344,6 +367,7 @@ mod tests {
         assert_eq!(
             RestoreOptions {
                 join: JoinConfig::default(),
+                infer_starts: INFER_STARTS_FROM_MODEL,
                 ..others
             },
             RestoreOptions::default()

@@ -270,6 +270,10 @@ enum Command {
         /// restores (see `restore --join-skin-depth`); default: none.
         #[arg(long)]
         join_skin_depth: Option<f32>,
+        /// Record this number of latent-fit starts in the model file as its recommendation to
+        /// restores (see `restore --starts`); default: none (one start).
+        #[arg(long)]
+        infer_starts: Option<usize>,
         /// Output model file (.smm).
         #[arg(long)]
         out: PathBuf,
@@ -294,7 +298,8 @@ enum Command {
         #[arg(long)]
         iterations: Option<usize>,
         /// Latent-fit starts: each runs a third of the iterations and the one with the lowest
-        /// fit loss runs on (default 4; 1 with --reference).
+        /// fit loss runs on (default: the model file's recommendation, one without one or with
+        /// --reference).
         #[arg(long)]
         starts: Option<usize>,
         /// Test-time-training steps.
@@ -379,7 +384,7 @@ enum Command {
         /// Latent-fit iterations (default: the interactive setting).
         #[arg(long)]
         iterations: Option<usize>,
-        /// Latent-fit starts (default: the interactive setting, 4).
+        /// Latent-fit starts (default: each model file's recommendation).
         #[arg(long)]
         starts: Option<usize>,
         /// Test-time-training steps (default: the interactive setting).
@@ -470,6 +475,9 @@ enum Command {
         /// Recommend this depth of the join's skin cut to restores (0: none).
         #[arg(long, requires = "out", allow_negative_numbers = true)]
         join_skin_depth: Option<f32>,
+        /// Recommend this number of latent-fit starts to restores (0: none, one start).
+        #[arg(long, requires = "out")]
+        infer_starts: Option<usize>,
         /// Write the changed model here (may be FILE itself).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -625,10 +633,12 @@ fn run(command: Command) -> CliResult {
             device,
             kernel,
             join_skin_depth,
+            infer_starts,
             out,
         } => {
             let recommended = RestoreDefaults {
                 join_skin_depth: join_skin_depth.and_then(|d| SkinDepth::from_depth(d).depth()),
+                infer_starts,
             };
             recommended.check()?;
             let procedural = ShapeClass::from_name(&class).ok();
@@ -1002,6 +1012,7 @@ fn run(command: Command) -> CliResult {
         Command::Model {
             file,
             join_skin_depth,
+            infer_starts,
             out,
         } => {
             let model = ModelFile::load(&file, &burn::prelude::Device::flex())?;
@@ -1011,6 +1022,9 @@ fn run(command: Command) -> CliResult {
             let mut recommended = model.header().restore_defaults;
             if let Some(depth) = join_skin_depth {
                 recommended.join_skin_depth = SkinDepth::from_depth(depth).depth();
+            }
+            if let Some(starts) = infer_starts {
+                recommended.infer_starts = (starts > 0).then_some(starts);
             }
             model.with_restore_defaults(recommended)?.save(&out)?;
             println!("wrote {}", out.display());
