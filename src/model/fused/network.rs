@@ -90,6 +90,16 @@ impl NetworkPlan {
     pub fn max_width(&self) -> usize {
         self.hidden.iter().map(|l| l.outputs).max().unwrap_or(0)
     }
+
+    /// The logit from the output layer's result `raw` (bias included): the optional output
+    /// LeakyReLU, on the negated value for g.
+    pub fn output_logit(&self, raw: f32) -> f32 {
+        match (self.leaky_output, self.negated_output) {
+            (false, _) => raw,
+            (true, false) => leaky(raw),
+            (true, true) => -leaky(-raw),
+        }
+    }
 }
 
 /// The weight a layer applies and, when weight-normalised, the per-column norms of v.
@@ -317,11 +327,7 @@ pub(super) fn forward_logits(
                         .map(|(a, w)| a * w)
                         .sum::<f32>()
                         + output_bias;
-                    *logit = match (plan.leaky_output, plan.negated_output) {
-                        (false, _) => raw,
-                        (true, false) => leaky(raw),
-                        (true, true) => -leaky(-raw),
-                    };
+                    *logit = plan.output_logit(raw);
                 }
             },
         );
@@ -463,11 +469,7 @@ pub(super) fn forward(
     buffers.logits.resize(rows, 0.0);
     for (logit, raw) in buffers.logits.iter_mut().zip(buffers.raw.iter_mut()) {
         *raw += bias;
-        *logit = match (plan.leaky_output, plan.negated_output) {
-            (false, _) => *raw,
-            (true, false) => leaky(*raw),
-            (true, true) => -leaky(-*raw),
-        };
+        *logit = plan.output_logit(*raw);
     }
 }
 
