@@ -13,16 +13,20 @@
 //!
 //! Where the time goes: one GEMM per layer and direction, plus one fused pass per layer (bias,
 //! activation and dropout forward; activation and dropout backward with the row sums the bias and
-//! latent gradients need). Activations, masks, gradients and scratch live in a
+//! latent gradients need), run chunk by chunk right after the chunk's GEMM so that it reads rows
+//! still in cache. Activations, masks, gradients and scratch live in a
 //! [`FusedWorkspace`] that is reused across calls (once the sizes are known a step allocates only
 //! small per-layer bookkeeping, nothing of the size of an activation). CPU features are
-//! dispatched at run time by `gemm`; the only `unsafe` is the call into it (`matmul.rs`).
+//! dispatched at run time: by `gemm` for the products, by `multiversion` for the elementwise
+//! passes (`elementwise.rs`: AVX-512, AVX2 + FMA or the baseline); the only `unsafe` is the call
+//! into `gemm` (`matmul.rs`).
 //!
 //! Threads: GEMMs use `threads` rayon workers, row passes the current rayon pool. Every sum is
 //! taken in a fixed order (see `network.rs`), so results are bit-identical for a given thread
 //! count (in fact for any, since `gemm` splits only output blocks).
 
 mod adam;
+mod elementwise;
 mod matmul;
 mod network;
 mod objective;

@@ -15,12 +15,16 @@ use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+use super::elementwise::{
+    Dropout, RowTerm, activation_backward, dot_rows, finish_rows, outer_rows,
+};
 use super::matmul::{MatMut, MatRef, matmul};
 use crate::model::decoder::LEAKY_SLOPE;
 
-/// Rows per chunk of the fused elementwise passes: small enough to give two threads many chunks
-/// at a few thousand points, large enough that the per-chunk partial sums stay small.
-pub(super) const ROW_CHUNK: usize = 128;
+/// Rows per chunk of the row passes: each chunk's GEMM and elementwise pass run back to back on
+/// one worker while its rows are in cache; 256 gives two threads 16 chunks at the 4096 points of
+/// a restore step (128 was no faster in `shapemend bench decoder`, README.md, Performance).
+pub(super) const ROW_CHUNK: usize = 256;
 
 /// Dropout masks are drawn in chunks of this many values, each from its own ChaCha stream: the
 /// same scheme and size as the burn path (`model::decoder`), so both draw identical masks from
@@ -287,47 +291,24 @@ pub(super) fn forward_logits(
                             1,
                         );
                     }
-                    match &terms[index] {
-                        Some(term) => {
+                    let term = match &terms[index] {
+                        Some(base) => {
                             let at = (layer.carried + ld) * out;
-                            let (w0, rest) = weight[at..at + 3 * out].split_at(out);
-                            let (w1, w2) = rest.split_at(out);
-                            for (row, p) in
-                                next.chunks_exact_mut(out).zip(block_xyz.chunks_exact(3))
-                            {
-                                let [x, y, z] = [p[0], p[1], p[2]];
-                                for o in 0..out {
-                                    row[o] += term[o] + x * w0[o] + y * w1[o] + z * w2[o];
-                                }
+                            RowTerm::Input {
+                                base,
+                                xyz: block_xyz,
+                                weights: &weight[at..at + 3 * out],
+                                carried: layer.carried > 0,
                             }
                         }
-                        None => {
-                            let bias = &params[layer.bias..layer.bias + out];
-                            for row in next.chunks_exact_mut(out) {
-                                for (v, b) in row.iter_mut().zip(bias) {
-                                    *v += b;
-                                }
-                            }
-                        }
-                    }
-                    for v in next.iter_mut() {
-                        if *v < 0.0 {
-                            *v *= SLOPE;
-                        }
-                    }
+                        None => RowTerm::Bias(&params[layer.bias..layer.bias + out]),
+                    };
+                    finish_rows(next, out, term, None);
                     std::mem::swap(current, next);
                 }
-                for (logit, row) in block_logits
-                    .iter_mut()
-                    .zip(current.chunks_exact(output.inputs))
-                {
-                    let raw = row
-                        .iter()
-                        .zip(output_weight)
-                        .map(|(a, w)| a * w)
-                        .sum::<f32>()
-                        + output_bias;
-                    *logit = plan.output_logit(raw);
+                dot_rows(block_logits, current, output_weight, output_bias);
+                for logit in block_logits.iter_mut() {
+                    *logit = plan.output_logit(*logit);
                 }
             },
         );
@@ -360,16 +341,8 @@ pub(super) fn forward(
         let (done, rest) = buffers.activations.split_at_mut(index);
         let h = &mut rest[0];
         h.resize(rows * out, 0.0);
-        if layer.carried > 0 {
-            let previous = &done[index - 1];
-            matmul(
-                MatMut::row_major(h, rows, out),
-                MatRef::row_major(previous, rows, layer.carried),
-                weights.rows(0, layer.carried),
-                false,
-                input.threads,
-            );
-        }
+        let carried = layer.carried;
+        let previous = (carried > 0).then(|| &done[index - 1][..]);
         let bias = &params[layer.bias..layer.bias + out];
         if layer.receives_input {
             let term = &mut buffers.shape_terms[index];
@@ -408,69 +381,57 @@ pub(super) fn forward(
         } else {
             input.chunks.iter().map(|_| None).collect()
         };
-        let has_product = layer.carried > 0;
+        // Each chunk's product and its elementwise pass run back to back on one worker, so the
+        // pass reads the rows while they are still in that core's cache.
         h_chunks
             .into_par_iter()
             .zip(mask_chunks)
             .zip(input.chunks.par_iter())
             .for_each(|((h_rows, mask_rows), chunk)| {
-                for local in 0..chunk.len {
-                    let row = &mut h_rows[local * out..(local + 1) * out];
-                    match xyz_rows {
-                        Some(wx) => {
-                            let r = chunk.start + local;
-                            let [x, y, z] =
-                                [input.xyz[3 * r], input.xyz[3 * r + 1], input.xyz[3 * r + 2]];
-                            let base = &term[chunk.shape * out..(chunk.shape + 1) * out];
-                            let (w0, rest) = wx.split_at(out);
-                            let (w1, w2) = rest.split_at(out);
-                            for o in 0..out {
-                                let carried = if has_product { row[o] } else { 0.0 };
-                                row[o] = carried + base[o] + x * w0[o] + y * w1[o] + z * w2[o];
-                            }
-                        }
-                        None => {
-                            for (v, b) in row.iter_mut().zip(bias) {
-                                *v += b;
-                            }
-                        }
-                    }
-                    match &mask_rows {
-                        Some(mask_rows) => {
-                            let keep = &mask_rows[local * out..(local + 1) * out];
-                            for (v, k) in row.iter_mut().zip(keep) {
-                                let a = if *v < 0.0 { *v * SLOPE } else { *v };
-                                *v = if *k != 0 { a * keep_scale } else { 0.0 };
-                            }
-                        }
-                        None => {
-                            for v in row.iter_mut() {
-                                if *v < 0.0 {
-                                    *v *= SLOPE;
-                                }
-                            }
-                        }
-                    }
+                if let Some(previous) = previous {
+                    let range = chunk.start * carried..(chunk.start + chunk.len) * carried;
+                    matmul(
+                        MatMut::row_major(h_rows, chunk.len, out),
+                        MatRef::row_major(&previous[range], chunk.len, carried),
+                        weights.rows(0, carried),
+                        false,
+                        1,
+                    );
                 }
+                let term = match xyz_rows {
+                    Some(weights) => RowTerm::Input {
+                        base: &term[chunk.shape * out..(chunk.shape + 1) * out],
+                        xyz: &input.xyz[3 * chunk.start..3 * (chunk.start + chunk.len)],
+                        weights,
+                        carried: previous.is_some(),
+                    },
+                    None => RowTerm::Bias(bias),
+                };
+                let dropout = mask_rows.map(|keep| Dropout {
+                    keep: &*keep,
+                    scale: keep_scale,
+                });
+                finish_rows(h_rows, out, term, dropout);
             });
     }
 
     let output = &plan.output;
     let last = &buffers.activations[layers - 1];
-    buffers.raw.resize(rows, 0.0);
-    matmul(
-        MatMut::row_major(&mut buffers.raw, rows, 1),
-        MatRef::row_major(last, rows, output.inputs),
-        MatRef::row_major(&effective[layers].weight, output.inputs, 1),
-        false,
-        input.threads,
-    );
+    let output_weight = &effective[layers].weight;
     let bias = params[output.bias];
+    buffers.raw.resize(rows, 0.0);
     buffers.logits.resize(rows, 0.0);
-    for (logit, raw) in buffers.logits.iter_mut().zip(buffers.raw.iter_mut()) {
-        *raw += bias;
-        *logit = plan.output_logit(*raw);
-    }
+    buffers
+        .raw
+        .par_chunks_mut(ROW_CHUNK)
+        .zip(buffers.logits.par_chunks_mut(ROW_CHUNK))
+        .zip(last.par_chunks(ROW_CHUNK * output.inputs))
+        .for_each(|((raw, logits), rows)| {
+            dot_rows(raw, rows, output_weight, bias);
+            for (logit, raw) in logits.iter_mut().zip(raw.iter()) {
+                *logit = plan.output_logit(*raw);
+            }
+        });
 }
 
 fn leaky(x: f32) -> f32 {
@@ -495,51 +456,6 @@ pub(super) struct GradientTargets<'a> {
     pub params: Option<&'a mut [f32]>,
     /// Gradient of the network's latent rows, `[shapes, latent_dim]` (overwritten).
     pub latents: &'a mut [f32],
-}
-
-/// `dpre = dh · keep · leaky'(h)` for one chunk, in place, with the chunk's column sums.
-fn activation_backward(
-    grad_rows: &mut [f32],
-    h_rows: &[f32],
-    mask_rows: Option<&[u8]>,
-    keep_scale: f32,
-    cols: usize,
-    partial: &mut [f32],
-) {
-    partial.fill(0.0);
-    for ((g_row, h_row), local) in grad_rows
-        .chunks_exact_mut(cols)
-        .zip(h_rows.chunks_exact(cols))
-        .zip(0..)
-    {
-        match mask_rows {
-            Some(mask) => {
-                let keep = &mask[local * cols..(local + 1) * cols];
-                for (((g, h), k), p) in g_row
-                    .iter_mut()
-                    .zip(h_row)
-                    .zip(keep)
-                    .zip(partial.iter_mut())
-                {
-                    let factor = if *h < 0.0 { SLOPE } else { 1.0 };
-                    *g = if *k != 0 {
-                        *g * keep_scale * factor
-                    } else {
-                        0.0
-                    };
-                    *p += *g;
-                }
-            }
-            None => {
-                for ((g, h), p) in g_row.iter_mut().zip(h_row).zip(partial.iter_mut()) {
-                    if *h < 0.0 {
-                        *g *= SLOPE;
-                    }
-                    *p += *g;
-                }
-            }
-        }
-    }
 }
 
 /// Runs the backward pass of one network from the gradient of its logit, after [`forward`]
@@ -610,20 +526,18 @@ pub(super) fn backward(
             .zip(scratch.partials.par_chunks_mut(max_width))
             .zip(chunks.par_iter())
             .for_each(|((grad_rows, partial), chunk)| {
-                for (local, g_row) in grad_rows.chunks_exact_mut(cols).enumerate() {
-                    let g = raw_grad[chunk.start + local];
-                    for (v, w) in g_row.iter_mut().zip(w_out) {
-                        *v = g * w;
-                    }
-                }
+                let range = chunk.start..chunk.start + chunk.len;
+                outer_rows(grad_rows, &raw_grad[range], w_out);
                 let range = chunk.start * cols..(chunk.start + chunk.len) * cols;
                 activation_backward(
                     grad_rows,
                     &last[range.clone()],
-                    masks.map(|m| &m[range]),
-                    keep_scale,
+                    masks.map(|m| Dropout {
+                        keep: &m[range],
+                        scale: keep_scale,
+                    }),
                     cols,
-                    &mut partial[..cols],
+                    partial,
                 );
             });
     }
@@ -711,13 +625,6 @@ pub(super) fn backward(
 
         if index > 0 {
             let carried = layer.carried;
-            matmul(
-                MatMut::row_major(&mut scratch.next[..rows * carried], rows, carried),
-                MatRef::row_major(dpre, rows, out),
-                weights.rows(0, carried).t(),
-                false,
-                input.threads,
-            );
             let previous = &buffers.activations[index - 1];
             let masks = buffers.dropout_active.then_some(&buffers.masks[index - 1]);
             let grad_chunks = split_chunks(&mut scratch.next[..rows * carried], chunks, carried);
@@ -726,14 +633,24 @@ pub(super) fn backward(
                 .zip(scratch.partials.par_chunks_mut(max_width))
                 .zip(chunks.par_iter())
                 .for_each(|((grad_rows, partial), chunk)| {
+                    let rows = chunk.start * out..(chunk.start + chunk.len) * out;
+                    matmul(
+                        MatMut::row_major(grad_rows, chunk.len, carried),
+                        MatRef::row_major(&dpre[rows], chunk.len, out),
+                        weights.rows(0, carried).t(),
+                        false,
+                        1,
+                    );
                     let range = chunk.start * carried..(chunk.start + chunk.len) * carried;
                     activation_backward(
                         grad_rows,
                         &previous[range.clone()],
-                        masks.map(|m| &m[range]),
-                        keep_scale,
+                        masks.map(|m| Dropout {
+                            keep: &m[range],
+                            scale: keep_scale,
+                        }),
                         carried,
-                        &mut partial[..carried],
+                        partial,
                     );
                 });
             std::mem::swap(&mut scratch.current, &mut scratch.next);

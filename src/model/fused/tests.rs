@@ -312,7 +312,13 @@ fn compare(got: &[f32], expected: &[f32]) -> (f32, f32) {
 /// Asserts agreement to `relative` of the tensor's largest magnitude; returns the relative error
 /// (and records the absolute one in `MAX_ABS_DIFF` for the printed summary).
 fn assert_close(what: &str, got: &[f32], expected: &[f32], relative: f32) -> f32 {
+    assert_close_above(what, got, expected, relative, 0.0)
+}
+
+/// [`assert_close`] with the magnitude taken as at least `floor`.
+fn assert_close_above(what: &str, got: &[f32], expected: &[f32], relative: f32, floor: f32) -> f32 {
     let (diff, scale) = compare(got, expected);
+    let scale = scale.max(floor);
     MAX_ABS_DIFF.with(|m| m.set(m.get().max(diff)));
     let error = diff / scale.max(1e-12);
     assert!(
@@ -356,8 +362,11 @@ fn logits_match_the_burn_path_with_and_without_dropout() {
                     dropout.then_some(&mut fused_rng),
                 )
                 .unwrap();
-            let ec = assert_close(&format!("{name} c"), c, &expected_c, 1e-5);
-            let eb = assert_close(&format!("{name} b"), b, &expected_b, 1e-5);
+            // A leaky output scales a negative logit by 0.01, so its rounding error is that of
+            // the output layer's sum, whose terms are of order 1e-2 and more: logits are compared
+            // at that magnitude at least (the order of the sum is the kernel's own).
+            let ec = assert_close_above(&format!("{name} c"), c, &expected_c, 1e-5, 1e-2);
+            let eb = assert_close_above(&format!("{name} b"), b, &expected_b, 1e-5, 1e-2);
             println!(
                 "{name} dropout {dropout}: logits max abs diff {:e}, relative c {ec:e}, b {eb:e}",
                 take_max_abs_diff()
@@ -758,20 +767,22 @@ fn process_cpu_seconds() -> f64 {
     (ticks(11) + ticks(12)) / 100.0
 }
 
-/// Where the time of a step goes at the `cpu-wide` layout: a bare GEMM of one hidden layer's
-/// size against the fused forward and backward. A measurement, run by hand.
+/// Where the time of a step goes at the shipped `cpu` layout: a bare GEMM of one hidden layer's
+/// size against the fused forward and backward. A measurement, run by hand:
+/// `cargo test --release --lib profile_a_step -- --ignored --nocapture`.
 #[test]
 #[ignore = "a measurement, run by hand"]
 fn profile_a_step() {
+    const WIDTH: usize = 128;
     use std::time::Instant;
     let points = 16_384;
-    let config = ShapeDecoderConfig::cpu_wide();
+    let config = ShapeDecoderConfig::cpu();
     let pair = FusedDecoderPair::from_decoder(&burn_model(&config, 1)).unwrap();
     let inputs = inputs(&config, 1, points, 3);
     on_one_and_two_threads(|threads| {
-        let a = vec![0.5f32; points * 256];
-        let w = vec![0.25f32; 256 * 256];
-        let mut out = vec![0.0f32; points * 256];
+        let a = vec![0.5f32; points * WIDTH];
+        let w = vec![0.25f32; WIDTH * WIDTH];
+        let mut out = vec![0.0f32; points * WIDTH];
         // Seconds of CPU time per call as well (the machine is shared, so wall time says
         // little about the kernel).
         let time = |f: &mut dyn FnMut()| {
@@ -788,9 +799,9 @@ fn profile_a_step() {
         };
         let gemm = time(&mut || {
             super::matmul::matmul(
-                super::matmul::MatMut::row_major(&mut out, points, 256),
-                super::matmul::MatRef::row_major(&a, points, 256),
-                super::matmul::MatRef::row_major(&w, 256, 256),
+                super::matmul::MatMut::row_major(&mut out, points, WIDTH),
+                super::matmul::MatRef::row_major(&a, points, WIDTH),
+                super::matmul::MatRef::row_major(&w, WIDTH, WIDTH),
                 false,
                 threads,
             )
@@ -825,17 +836,18 @@ fn profile_a_step() {
             )
             .unwrap();
         });
-        let layer_flops = 2.0 * points as f64 * 256.0 * 256.0;
+        let layer_flops = 2.0 * points as f64 * (WIDTH * WIDTH) as f64;
         let macs = config.multiply_adds_per_point();
         println!(
-            "threads {threads}: gemm {points}x256x256 {:.1} ms ({:.1} GFLOP/s); forward {:.1} ms \
-                 ({:.1} GFLOP/s), with dropout {:.1} ms; ttt loss+backward {:.1} ms; latents only {:.1} ms",
+            "threads {threads}: gemm {points}x{WIDTH}x{WIDTH} {:.1} ms ({:.1} GFLOP/s); forward {:.1} ms \
+                 ({:.1} GFLOP/s), with dropout {:.1} ms; ttt loss+backward {:.1} ms ({:.1} GFLOP/s); latents only {:.1} ms",
             gemm * 1e3,
             layer_flops / gemm / 1e9,
             forward * 1e3,
             2.0 * macs as f64 * points as f64 / forward / 1e9,
             forward_dropout * 1e3,
             step * 1e3,
+            6.0 * macs as f64 * points as f64 / step / 1e9,
             latents * 1e3
         );
     });
