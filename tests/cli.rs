@@ -319,6 +319,8 @@ fn a_folder_of_own_meshes_trains_and_evaluates_a_model() {
         "1",
         "--validate-every",
         "2",
+        "--infer-starts",
+        "0",
         "--out",
         s(&model),
     ]);
@@ -336,6 +338,8 @@ fn a_folder_of_own_meshes_trains_and_evaluates_a_model() {
     let file =
         shapemend::model::file::ModelFile::load(&model, &burn::prelude::Device::flex()).unwrap();
     assert_eq!(file.header().class_name, "pots");
+    // `--infer-starts 0` records no recommendation, as `model --infer-starts 0` clears one.
+    assert_eq!(file.header().restore_defaults.infer_starts, None);
     // A class name that is not procedural needs --meshes.
     let refused = Command::new(env!("CARGO_BIN_EXE_shapemend"))
         .args(["train", "--class", "pots", "--out", s(&dir.join("x.smm"))])

@@ -271,7 +271,7 @@ enum Command {
         #[arg(long)]
         join_skin_depth: Option<f32>,
         /// Record this number of latent-fit starts in the model file as its recommendation to
-        /// restores (see `restore --starts`); default: none (one start).
+        /// restores (see `restore --starts`); 0 or absent: none (one start).
         #[arg(long)]
         infer_starts: Option<usize>,
         /// Output model file (.smm).
@@ -638,7 +638,8 @@ fn run(command: Command) -> CliResult {
         } => {
             let recommended = RestoreDefaults {
                 join_skin_depth: join_skin_depth.and_then(|d| SkinDepth::from_depth(d).depth()),
-                infer_starts,
+                // 0 records no recommendation, as `model --infer-starts 0` clears one.
+                infer_starts: infer_starts.filter(|&starts| starts > 0),
             };
             recommended.check()?;
             let procedural = ShapeClass::from_name(&class).ok();
