@@ -115,6 +115,10 @@ pub struct TrainConfig {
     /// it, whose optimizer states it holds.
     #[serde(default)]
     pub kernel: Kernel,
+    /// Keep the last epoch's networks even when validations ran (they are then reported, not
+    /// used): for long schedules whose validation is too coarse to rank the late epochs.
+    #[serde(default)]
+    pub keep_last: bool,
 }
 
 impl Default for TrainConfig {
@@ -133,6 +137,7 @@ impl Default for TrainConfig {
             checkpoint_path: None,
             validate_every: 0,
             kernel: Kernel::Auto,
+            keep_last: false,
         }
     }
 }
@@ -458,8 +463,8 @@ fn run(
 
     let latents = state.engine.latents();
     let (decoder, kept_epoch, validation_cd) = match state.best {
-        Some(best) => (best.decoder, best.epoch, Some(best.score)),
-        None => (state.engine.decoder()?, state.epochs_done, None),
+        Some(best) if !config.keep_last => (best.decoder, best.epoch, Some(best.score)),
+        _ => (state.engine.decoder()?, state.epochs_done, None),
     };
     Ok(TrainOutcome {
         decoder,
@@ -697,6 +702,31 @@ mod tests {
         assert_eq!(scores, vec![1]);
         assert_eq!(outcome.summary.kept_epoch, 1);
         assert_eq!(outcome.summary.validation_cd, Some(1.0));
+
+        // With `keep_last` the validations still run but the last epoch's networks are kept.
+        let mut validated = Vec::new();
+        let mut validate = |_: &ShapeDecoder, epoch: usize| {
+            validated.push(epoch);
+            epoch as f64
+        };
+        let last = train(
+            &shapes,
+            &ShapeDecoderConfig::tiny(),
+            &TrainConfig {
+                validate_every: 1,
+                keep_last: true,
+                ..tiny_config(3)
+            },
+            &Device::flex(),
+            TrainHooks {
+                validate: Some(&mut validate),
+                ..TrainHooks::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(validated, vec![1, 2, 3]);
+        assert_eq!(last.summary.kept_epoch, 3);
+        assert_eq!(last.summary.validation_cd, None);
 
         let empty = train(
             &[],

@@ -72,6 +72,7 @@ impl TrainRecipe {
                 0
             },
             kernel,
+            keep_last: false,
         }
     }
 }

@@ -247,6 +247,11 @@ enum Command {
         /// Continue the run saved in `--checkpoint` (same data flags; `--epochs` may be raised).
         #[arg(long)]
         resume: bool,
+        /// Keep the last epoch's networks instead of the best-validated ones (validations are
+        /// still run and printed). With `--resume` at the checkpoint's epoch, writes its last
+        /// networks without training further.
+        #[arg(long)]
+        keep_last: bool,
         /// Train only the complete-shape network (the DeepSDF-style baseline of `eval`).
         #[arg(long)]
         no_break: bool,
@@ -626,6 +631,7 @@ fn run(command: Command) -> CliResult {
             checkpoint,
             checkpoint_every,
             resume,
+            keep_last,
             no_break,
             network_lr,
             code_lr,
@@ -692,6 +698,7 @@ fn run(command: Command) -> CliResult {
                 },
                 checkpoint_path: checkpoint,
                 kernel,
+                keep_last,
             };
             if resume && config.checkpoint_path.is_none() {
                 return Err("--resume needs --checkpoint".into());
