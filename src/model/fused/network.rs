@@ -1,11 +1,12 @@
 //! Forward and backward of one decoder network (f or g) on host buffers.
 //!
-//! Per hidden layer the forward pass is one GEMM over the carried activation and one fused pass
-//! that adds the bias (or, for a layer that reads the input, the per-shape latent term and the
-//! three xyz columns), applies the LeakyReLU and the dropout mask. The backward pass mirrors it:
-//! one fused pass turns the gradient of a layer's output into the gradient of its
-//! pre-activation while it sums the rows (bias and latent gradients), then GEMMs give the weight
-//! gradient and the gradient of the carried activation.
+//! Per hidden layer and chunk of rows the forward pass is one GEMM over the carried activation
+//! and one fused pass (`elementwise.rs`) that adds the bias (or, for a layer that reads the
+//! input, the per-shape latent term and the three xyz columns), applies the LeakyReLU and the
+//! dropout mask. The backward pass mirrors it: per chunk, a GEMM gives the gradient of the
+//! carried activation and one fused pass turns it into the gradient of that layer's
+//! pre-activation while it sums the rows (bias and latent gradients); the weight gradients are
+//! GEMMs over all rows.
 //!
 //! Row work is split into [`RowChunk`]s of at most [`ROW_CHUNK`] rows that never cross a shape;
 //! every sum over rows adds per-chunk partial sums in chunk order, so results do not depend on
