@@ -75,14 +75,16 @@ def main():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 7))
     colours = plt.get_cmap("tab20").colors  # more runs than the default cycle's 10 colours
+    lines = ["-", "--", ":"]  # and more runs than its 20: the line style tells the rest apart
     for index, (name, rows, _) in enumerate(runs):
         points = [(r["seconds"] / 60, r["val_c"], r["val_r"]) for _, r in sorted(rows.items()) if "val_c" in r]
         if not points:
             continue
         minutes, c, rr = zip(*points)
-        style = dict(marker="o", label=name, color=colours[index % len(colours)])
+        style = dict(marker="o", markersize=3, label=name, color=colours[index % len(colours)],
+                     linestyle=lines[(index // len(colours)) % len(lines)])
         axes[0].plot(minutes, c, **style)
         axes[1].plot(minutes, rr, **style)
     for ax, title in zip(axes, ["validation CD(C) ×1e-4", "validation CD(R) ×1e-4 (joined)"]):
@@ -90,8 +92,10 @@ def main():
         ax.set_xlabel("minutes (1 thread)")
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
+    # One legend under both plots: inside either it covered the curves.
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.2, 1, 1))
     fig.savefig(prefix + ".png", dpi=100)
 
 
