@@ -664,6 +664,40 @@ mod tests {
         assert_eq!(first.latents, second.latents);
     }
 
+    /// Trains the tiny preset on `shapes` with `config`, validating every epoch with a score
+    /// equal to the epoch (so epoch 1 scores best); returns the outcome and the validated epochs.
+    fn train_validating_every_epoch(
+        shapes: &[SampleSet],
+        config: TrainConfig,
+        hooks: TrainHooks<'_>,
+    ) -> (TrainOutcome, Vec<usize>) {
+        let mut validated = Vec::new();
+        let mut validate = |_: &ShapeDecoder, epoch: usize| {
+            validated.push(epoch);
+            epoch as f64
+        };
+        let outcome = train(
+            shapes,
+            &ShapeDecoderConfig::tiny(),
+            &TrainConfig {
+                validate_every: 1,
+                ..config
+            },
+            &Device::flex(),
+            TrainHooks {
+                // Mapped so that the closure's lifetime shortens to this call's (no coercion
+                // reaches inside an Option).
+                progress: hooks
+                    .progress
+                    .map(|p| p as &mut (dyn FnMut(&TrainProgress) + Send)),
+                cancel: hooks.cancel,
+                validate: Some(&mut validate),
+            },
+        )
+        .unwrap();
+        (outcome, validated)
+    }
+
     #[test]
     fn cancel_validation_and_bad_input() {
         let shapes = sphere_shapes();
@@ -675,27 +709,15 @@ mod tests {
                 cancel.store(true, Ordering::Relaxed);
             }
         };
-        let mut scores = Vec::new();
-        let mut validate = |_: &ShapeDecoder, epoch: usize| {
-            scores.push(epoch);
-            // Epoch 1 scores best, so its networks are the ones kept.
-            epoch as f64
-        };
-        let outcome = train(
+        let (outcome, scores) = train_validating_every_epoch(
             &shapes,
-            &ShapeDecoderConfig::tiny(),
-            &TrainConfig {
-                validate_every: 1,
-                ..tiny_config(10)
-            },
-            &Device::flex(),
+            tiny_config(10),
             TrainHooks {
                 progress: Some(&mut progress),
                 cancel: Some(&cancel),
-                validate: Some(&mut validate),
+                validate: None,
             },
-        )
-        .unwrap();
+        );
         assert!(outcome.cancelled);
         assert_eq!(steps, 3);
         assert_eq!(outcome.summary.epochs, 1);
@@ -704,26 +726,14 @@ mod tests {
         assert_eq!(outcome.summary.validation_cd, Some(1.0));
 
         // With `keep_last` the validations still run but the last epoch's networks are kept.
-        let mut validated = Vec::new();
-        let mut validate = |_: &ShapeDecoder, epoch: usize| {
-            validated.push(epoch);
-            epoch as f64
-        };
-        let last = train(
+        let (last, validated) = train_validating_every_epoch(
             &shapes,
-            &ShapeDecoderConfig::tiny(),
-            &TrainConfig {
-                validate_every: 1,
+            TrainConfig {
                 keep_last: true,
                 ..tiny_config(3)
             },
-            &Device::flex(),
-            TrainHooks {
-                validate: Some(&mut validate),
-                ..TrainHooks::default()
-            },
-        )
-        .unwrap();
+            TrainHooks::default(),
+        );
         assert_eq!(validated, vec![1, 2, 3]);
         assert_eq!(last.summary.kept_epoch, 3);
         assert_eq!(last.summary.validation_cd, None);

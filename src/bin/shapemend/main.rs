@@ -586,6 +586,11 @@ fn print_json(json: &str) -> CliResult {
     }
 }
 
+/// The fit starts that `train|model --infer-starts N` record: 0 is none (one start).
+fn recommended_starts(starts: usize) -> Option<usize> {
+    (starts > 0).then_some(starts)
+}
+
 fn run(command: Command) -> CliResult {
     match command {
         Command::Generate {
@@ -644,8 +649,7 @@ fn run(command: Command) -> CliResult {
         } => {
             let recommended = RestoreDefaults {
                 join_skin_depth: join_skin_depth.and_then(|d| SkinDepth::from_depth(d).depth()),
-                // 0 records no recommendation, as `model --infer-starts 0` clears one.
-                infer_starts: infer_starts.filter(|&starts| starts > 0),
+                infer_starts: infer_starts.and_then(recommended_starts),
             };
             recommended.check()?;
             let procedural = ShapeClass::from_name(&class).ok();
@@ -1032,7 +1036,7 @@ fn run(command: Command) -> CliResult {
                 recommended.join_skin_depth = SkinDepth::from_depth(depth).depth();
             }
             if let Some(starts) = infer_starts {
-                recommended.infer_starts = (starts > 0).then_some(starts);
+                recommended.infer_starts = recommended_starts(starts);
             }
             model.with_restore_defaults(recommended)?.save(&out)?;
             println!("wrote {}", out.display());
