@@ -6,7 +6,7 @@
 //! dropout mask. The backward pass mirrors it: per chunk, a GEMM gives the gradient of the
 //! carried activation and one fused pass turns it into the gradient of that layer's
 //! pre-activation while it sums the rows (bias and latent gradients); the weight gradients are
-//! GEMMs over all rows.
+//! sums of GEMMs over fixed blocks of rows, one block per worker (`matmul_over_rows`).
 //!
 //! Row work is split into [`RowChunk`]s of at most [`ROW_CHUNK`] rows that never cross a shape;
 //! every sum over rows adds per-chunk partial sums in chunk order, so results do not depend on
@@ -19,7 +19,7 @@ use rayon::prelude::*;
 use super::elementwise::{
     Dropout, RowTerm, activation_backward, dot_rows, finish_rows, outer_rows,
 };
-use super::matmul::{MatMut, MatRef, matmul};
+use super::matmul::{MatMut, MatRef, matmul, matmul_over_rows};
 use crate::model::decoder::LEAKY_SLOPE;
 
 /// Rows per chunk of the row passes: each chunk's GEMM and elementwise pass run back to back on
@@ -501,12 +501,10 @@ pub(super) fn backward(
     let last = &buffers.activations[layers - 1];
     if let Some(grads) = param_grads.as_deref_mut() {
         let width = output.inputs;
-        matmul(
+        matmul_over_rows(
             MatMut::row_major(&mut grads[output.weight..output.weight + width], width, 1),
-            MatRef::row_major(last, rows, width).t(),
+            MatRef::row_major(last, rows, width),
             MatRef::row_major(raw_grad, rows, 1),
-            false,
-            input.threads,
         );
         grads[output.bias] = raw_grad.iter().map(|g| f64::from(*g)).sum::<f64>() as f32;
     }
@@ -588,12 +586,10 @@ pub(super) fn backward(
             let dw = &mut scratch.weight_grad;
             dw.resize(layer.inputs * out, 0.0);
             if layer.carried > 0 {
-                matmul(
+                matmul_over_rows(
                     MatMut::row_major(&mut dw[..layer.carried * out], layer.carried, out),
-                    MatRef::row_major(&buffers.activations[index - 1], rows, layer.carried).t(),
+                    MatRef::row_major(&buffers.activations[index - 1], rows, layer.carried),
                     MatRef::row_major(dpre, rows, out),
-                    false,
-                    input.threads,
                 );
             }
             if layer.receives_input {
@@ -606,12 +602,10 @@ pub(super) fn backward(
                     input.threads,
                 );
                 let at = (layer.carried + ld) * out;
-                matmul(
+                matmul_over_rows(
                     MatMut::row_major(&mut dw[at..at + 3 * out], 3, out),
-                    MatRef::row_major(input.xyz, rows, 3).t(),
+                    MatRef::row_major(input.xyz, rows, 3),
                     MatRef::row_major(dpre, rows, out),
-                    false,
-                    input.threads,
                 );
             }
             let bias_grad = &mut grads[layer.bias..layer.bias + out];
