@@ -11,8 +11,8 @@
 # per step, Adam 1e-3 / 2e-3 halved every 40 epochs, 125 epochs (4000 steps, 33M labelled
 # points), 5 validation shapes every 25 epochs.
 # One worker thread per class and two classes at a time (results are deterministic for a given
-# thread count): about 16 min per pair of classes on the 2-core machine (51-67 min each for the
-# vase and the bottle, 17-19 min for the table and the chair, see class_flags). Checkpoints every 10
+# thread count): 51-67 min each for the vase and the bottle, 11-19 min for the mug, the table and
+# the chair (DeepMend's preset about twice that), see class_flags. Checkpoints every 10
 # epochs and logs go to target/train/; a stopped run resumes with RESUME=1.
 set -euo pipefail
 bin=${SHAPEMEND:-target/release/shapemend}
@@ -33,14 +33,14 @@ resume=()
 [ -n "${RESUME:-}" ] && resume=(--resume)
 # Per-class departures from the recipe, chosen by measurement (models/README.md, "The recipe"):
 # the vase and the bottle train 4x as long (16,000 steps; 8 validation shapes every 50 epochs),
-# about 67 and 51 min on one thread; the table and the chair train 1024 shapes for 6144 steps
-# (17-19 min), the table recommending the join's skin cut at depth 0.05 to its restores, the vase
+# about 67 and 51 min on one thread; the mug, the table and the chair train 1024 shapes for 6144
+# steps (11-19 min), the table recommending the join's skin cut at depth 0.05 to its restores, the vase
 # and the bottle four latent-fit starts. The baseline and DeepMend columns train with the same
 # flags (the skin cut and the starts are ours only).
 class_flags() {
   case "$1" in
     vase|bottle) echo --epochs 500 --lr-halving 125 --validate-every 50 --validation-shapes 8 ;;
-    table|chair) echo --shapes 1024 --epochs 48 --lr-halving 32 --validate-every 12 --validation-shapes 8 ;;
+    mug|table|chair) echo --shapes 1024 --epochs 48 --lr-halving 32 --validate-every 12 --validation-shapes 8 ;;
   esac
   [ "$kind:$1" = shipped:table ] && echo --join-skin-depth 0.05
   case "$kind:$1" in shipped:vase|shipped:bottle|shipped:chair) echo --infer-starts 4 ;; esac
