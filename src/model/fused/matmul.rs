@@ -177,7 +177,7 @@ pub(super) const ROW_BLOCK: usize = 1024;
 ///
 /// `gemm` splits a product over output blocks only, and a 128 × 128 gradient over 16384 rows
 /// gained nothing from a second thread that way (`profile_a_step`: the weight gradients took
-/// 32.5 ms on one thread and 35.6 ms on two). Here the rows are cut into fixed blocks of
+/// 33.6 ms on one thread and 35.6 ms on two, wall time). Here the rows are cut into fixed blocks of
 /// [`ROW_BLOCK`], each block's product runs on one worker of the current rayon pool while its
 /// operands are in that core's cache, and the partial products are added in block order: the
 /// result depends on the number of rows, never on the number of threads.
