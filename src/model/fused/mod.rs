@@ -21,9 +21,10 @@
 //! passes (`elementwise.rs`: AVX-512, AVX2 + FMA or the baseline); the only `unsafe` is the call
 //! into `gemm` (`matmul.rs`).
 //!
-//! Threads: GEMMs use `threads` rayon workers, row passes the current rayon pool. Every sum is
-//! taken in a fixed order (see `network.rs`), so results are bit-identical for a given thread
-//! count (in fact for any, since `gemm` splits only output blocks).
+//! Threads: the per-shape GEMMs use `threads` rayon workers; row passes, the per-chunk GEMMs and
+//! the weight gradients' row blocks run on the current rayon pool. Every sum is taken in a fixed
+//! order (see `network.rs`), so results are bit-identical for a given thread count (in fact for
+//! any, since `gemm` splits only output blocks and the row blocks are fixed).
 
 mod adam;
 mod elementwise;
