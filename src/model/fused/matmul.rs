@@ -173,45 +173,52 @@ pub(super) fn matmul(
 pub(super) const ROW_BLOCK: usize = 1024;
 
 /// `dst = aᵀ · b` for `a` `[rows, m]` and `b` `[rows, n]`: a weight gradient, summed over every
-/// row of a batch.
+/// row of a batch. `partials` is scratch space kept by the caller (it is resized, never read).
 ///
 /// `gemm` splits a product over output blocks only, and a 128 × 128 gradient over 16384 rows
 /// gained nothing from a second thread that way (`profile_a_step`: the weight gradients took
 /// 33.6 ms on one thread and 35.6 ms on two, wall time). Here the rows are cut into fixed blocks of
 /// [`ROW_BLOCK`], each block's product runs on one worker of the current rayon pool while its
-/// operands are in that core's cache, and the partial products are added in block order: the
-/// result depends on the number of rows, never on the number of threads.
+/// operands are in that core's cache (the first block's into `dst`, the others' into
+/// `partials`), and the partial products are added in block order: the result depends on the
+/// number of rows, never on the number of threads.
 ///
 /// # Panics
 /// As [`matmul`].
-pub(super) fn matmul_over_rows(dst: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>) {
+pub(super) fn matmul_over_rows(
+    dst: MatMut<'_>,
+    a: MatRef<'_>,
+    b: MatRef<'_>,
+    partials: &mut Vec<f32>,
+) {
     assert_eq!(a.rows, b.rows, "a rows vs b rows");
     assert_eq!(a.cols, dst.rows, "a cols vs dst rows");
     assert_eq!(b.cols, dst.cols, "b cols vs dst cols");
     let (m, n, rows) = (dst.rows, dst.cols, a.rows);
     let blocks = rows.div_ceil(ROW_BLOCK);
-    if blocks <= 1 {
+    if blocks <= 1 || m * n == 0 {
         matmul(dst, a.t(), b, false, 1);
         return;
     }
-    let mut partials = vec![0.0f32; blocks * m * n];
-    partials
-        .par_chunks_mut(m * n)
+    // Every element of `partials` is overwritten by its block's product, so a resize that
+    // keeps the old values does no harm.
+    partials.resize((blocks - 1) * m * n, 0.0);
+    let out = &mut dst.data[..m * n];
+    rayon::iter::once(&mut *out)
+        .chain(partials.par_chunks_mut(m * n))
         .enumerate()
-        .for_each(|(block, partial)| {
+        .for_each(|(block, product)| {
             let start = block * ROW_BLOCK;
             let count = ROW_BLOCK.min(rows - start);
             matmul(
-                MatMut::row_major(partial, m, n),
+                MatMut::row_major(product, m, n),
                 a.rows(start, count).t(),
                 b.rows(start, count),
                 false,
                 1,
             );
         });
-    let out = &mut dst.data[..m * n];
-    out.copy_from_slice(&partials[..m * n]);
-    for partial in partials.chunks_exact(m * n).skip(1) {
+    for partial in partials.chunks_exact(m * n) {
         for (o, p) in out.iter_mut().zip(partial) {
             *o += p;
         }
@@ -315,11 +322,14 @@ mod tests {
                 .build()
                 .unwrap();
             let mut out = vec![f32::NAN; m * n];
+            // Stale scratch from an earlier call must not leak into the result.
+            let mut partials = vec![f32::NAN; 7];
             pool.install(|| {
                 matmul_over_rows(
                     MatMut::row_major(&mut out, m, n),
                     MatRef::row_major(&a, rows, m),
                     MatRef::row_major(&b, rows, n),
+                    &mut partials,
                 )
             });
             results.push(out);

@@ -448,6 +448,8 @@ pub(super) struct BackwardScratch {
     shape_sums: Vec<f32>,
     weight_grad: Vec<f32>,
     raw_grad: Vec<f32>,
+    /// The row blocks' partial weight gradients (`matmul_over_rows`).
+    row_blocks: Vec<f32>,
 }
 
 /// Which gradients a backward pass produces.
@@ -505,6 +507,7 @@ pub(super) fn backward(
             MatMut::row_major(&mut grads[output.weight..output.weight + width], width, 1),
             MatRef::row_major(last, rows, width),
             MatRef::row_major(raw_grad, rows, 1),
+            &mut scratch.row_blocks,
         );
         grads[output.bias] = raw_grad.iter().map(|g| f64::from(*g)).sum::<f64>() as f32;
     }
@@ -590,6 +593,7 @@ pub(super) fn backward(
                     MatMut::row_major(&mut dw[..layer.carried * out], layer.carried, out),
                     MatRef::row_major(&buffers.activations[index - 1], rows, layer.carried),
                     MatRef::row_major(dpre, rows, out),
+                    &mut scratch.row_blocks,
                 );
             }
             if layer.receives_input {
@@ -606,6 +610,7 @@ pub(super) fn backward(
                     MatMut::row_major(&mut dw[at..at + 3 * out], 3, out),
                     MatRef::row_major(input.xyz, rows, 3),
                     MatRef::row_major(dpre, rows, out),
+                    &mut scratch.row_blocks,
                 );
             }
             let bias_grad = &mut grads[layer.bias..layer.bias + out];
