@@ -664,12 +664,14 @@ mod tests {
         assert_eq!(first.latents, second.latents);
     }
 
-    /// Trains the tiny preset on `shapes` with `config`, validating every epoch with a score
-    /// equal to the epoch (so epoch 1 scores best); returns the outcome and the validated epochs.
+    /// Trains the tiny preset on `shapes` with `config` and the `progress` and `cancel` hooks,
+    /// validating every epoch with a score equal to the epoch (so epoch 1 scores best); returns
+    /// the outcome and the validated epochs.
     fn train_validating_every_epoch(
         shapes: &[SampleSet],
         config: TrainConfig,
-        hooks: TrainHooks<'_>,
+        progress: Option<&mut (dyn FnMut(&TrainProgress) + Send)>,
+        cancel: Option<&AtomicBool>,
     ) -> (TrainOutcome, Vec<usize>) {
         let mut validated = Vec::new();
         let mut validate = |_: &ShapeDecoder, epoch: usize| {
@@ -687,10 +689,8 @@ mod tests {
             TrainHooks {
                 // Mapped so that the closure's lifetime shortens to this call's (no coercion
                 // reaches inside an Option).
-                progress: hooks
-                    .progress
-                    .map(|p| p as &mut (dyn FnMut(&TrainProgress) + Send)),
-                cancel: hooks.cancel,
+                progress: progress.map(|p| p as &mut (dyn FnMut(&TrainProgress) + Send)),
+                cancel,
                 validate: Some(&mut validate),
             },
         )
@@ -712,11 +712,8 @@ mod tests {
         let (outcome, scores) = train_validating_every_epoch(
             &shapes,
             tiny_config(10),
-            TrainHooks {
-                progress: Some(&mut progress),
-                cancel: Some(&cancel),
-                validate: None,
-            },
+            Some(&mut progress),
+            Some(&cancel),
         );
         assert!(outcome.cancelled);
         assert_eq!(steps, 3);
@@ -732,7 +729,8 @@ mod tests {
                 keep_last: true,
                 ..tiny_config(3)
             },
-            TrainHooks::default(),
+            None,
+            None,
         );
         assert_eq!(validated, vec![1, 2, 3]);
         assert_eq!(last.summary.kept_epoch, 3);
