@@ -6,7 +6,6 @@
 //! element is accumulated in the same order whatever the number of threads.
 
 use gemm::Parallelism;
-use rayon::prelude::*;
 
 /// A read-only strided view of a matrix inside a slice: element `(i, j)` is
 /// `data[i * row_stride + j * col_stride]`.
@@ -169,61 +168,12 @@ pub(super) fn matmul(
     }
 }
 
-/// Rows per block of [`matmul_over_rows`].
+/// Most rows per block of the backward pass (`network::backward`): each block's weight-gradient
+/// products run on one worker while its operands are in that core's cache, and the blocks'
+/// products are added in block order. `gemm` splits a product over output blocks only, and a
+/// 128 × 128 gradient over 16384 rows gained nothing from a second thread that way
+/// (`profile_a_step`: 33.6 ms on one thread, 35.6 ms on two, wall time).
 pub(super) const ROW_BLOCK: usize = 1024;
-
-/// `dst = aᵀ · b` for `a` `[rows, m]` and `b` `[rows, n]`: a weight gradient, summed over every
-/// row of a batch. `partials` is scratch space kept by the caller (it is resized, never read).
-///
-/// `gemm` splits a product over output blocks only, and a 128 × 128 gradient over 16384 rows
-/// gained nothing from a second thread that way (`profile_a_step`: the weight gradients took
-/// 33.6 ms on one thread and 35.6 ms on two, wall time). Here the rows are cut into fixed blocks of
-/// [`ROW_BLOCK`], each block's product runs on one worker of the current rayon pool while its
-/// operands are in that core's cache (the first block's into `dst`, the others' into
-/// `partials`), and the partial products are added in block order: the result depends on the
-/// number of rows, never on the number of threads.
-///
-/// # Panics
-/// As [`matmul`].
-pub(super) fn matmul_over_rows(
-    dst: MatMut<'_>,
-    a: MatRef<'_>,
-    b: MatRef<'_>,
-    partials: &mut Vec<f32>,
-) {
-    assert_eq!(a.rows, b.rows, "a rows vs b rows");
-    assert_eq!(a.cols, dst.rows, "a cols vs dst rows");
-    assert_eq!(b.cols, dst.cols, "b cols vs dst cols");
-    let (m, n, rows) = (dst.rows, dst.cols, a.rows);
-    let blocks = rows.div_ceil(ROW_BLOCK);
-    if blocks <= 1 || m * n == 0 {
-        matmul(dst, a.t(), b, false, 1);
-        return;
-    }
-    // Every element of `partials` is overwritten by its block's product, so a resize that
-    // keeps the old values does no harm.
-    partials.resize((blocks - 1) * m * n, 0.0);
-    let out = &mut dst.data[..m * n];
-    rayon::iter::once(&mut *out)
-        .chain(partials.par_chunks_mut(m * n))
-        .enumerate()
-        .for_each(|(block, product)| {
-            let start = block * ROW_BLOCK;
-            let count = ROW_BLOCK.min(rows - start);
-            matmul(
-                MatMut::row_major(product, m, n),
-                a.rows(start, count).t(),
-                b.rows(start, count),
-                false,
-                1,
-            );
-        });
-    for partial in partials.chunks_exact(m * n) {
-        for (o, p) in out.iter_mut().zip(partial) {
-            *o += p;
-        }
-    }
-}
 
 #[cfg(test)]
 mod tests {
@@ -306,48 +256,6 @@ mod tests {
                 assert!((part[i * n + j] - expected).abs() < 1e-5);
             }
         }
-    }
-
-    /// The blocked weight gradient equals the plain product closely, and bit for bit whatever
-    /// the pool's size.
-    #[test]
-    fn products_over_row_blocks_match_and_ignore_the_thread_count() {
-        let (rows, m, n) = (2 * ROW_BLOCK + 37, 5, 3);
-        let a: Vec<f32> = (0..rows * m).map(|i| (i as f32 * 0.37).sin()).collect();
-        let b: Vec<f32> = (0..rows * n).map(|i| (i as f32 * 0.91).cos()).collect();
-        let mut results = Vec::new();
-        for threads in [1, 2, 3] {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            let mut out = vec![f32::NAN; m * n];
-            // Stale scratch from an earlier call must not leak into the result.
-            let mut partials = vec![f32::NAN; 7];
-            pool.install(|| {
-                matmul_over_rows(
-                    MatMut::row_major(&mut out, m, n),
-                    MatRef::row_major(&a, rows, m),
-                    MatRef::row_major(&b, rows, n),
-                    &mut partials,
-                )
-            });
-            results.push(out);
-        }
-        for i in 0..m {
-            for j in 0..n {
-                let expected: f64 = (0..rows)
-                    .map(|r| f64::from(a[r * m + i]) * f64::from(b[r * n + j]))
-                    .sum();
-                let got = f64::from(results[0][i * n + j]);
-                assert!((got - expected).abs() < 1e-3, "{got} vs {expected}");
-            }
-        }
-        assert!(results.iter().all(|r| {
-            r.iter()
-                .zip(&results[0])
-                .all(|(x, y)| x.to_bits() == y.to_bits())
-        }));
     }
 
     #[test]

@@ -1,12 +1,13 @@
 //! Forward and backward of one decoder network (f or g) on host buffers.
 //!
-//! Per hidden layer and chunk of rows the forward pass is one GEMM over the carried activation
-//! and one fused pass (`elementwise.rs`) that adds the bias (or, for a layer that reads the
-//! input, the per-shape latent term and the three xyz columns), applies the LeakyReLU and the
-//! dropout mask. The backward pass mirrors it: per chunk, a GEMM gives the gradient of the
-//! carried activation and one fused pass turns it into the gradient of that layer's
-//! pre-activation while it sums the rows (bias and latent gradients); the weight gradients are
-//! sums of GEMMs over fixed blocks of rows, one block per worker (`matmul_over_rows`).
+//! The forward pass runs each chunk of rows through every layer on one worker: per layer one
+//! GEMM over the carried activation and one fused pass (`elementwise.rs`) that adds the bias
+//! (or, for a layer that reads the input, the per-shape latent term and the three xyz columns),
+//! applies the LeakyReLU and the dropout mask. The backward pass runs each block of chunks back
+//! through every layer on one worker: per chunk a GEMM gives the gradient of the carried
+//! activation and one fused pass turns it into the gradient of that layer's pre-activation
+//! while it sums the rows (bias and latent gradients); per block the weight gradients' partial
+//! products are formed while the block's rows are in cache.
 //!
 //! Row work is split into [`RowChunk`]s of at most [`ROW_CHUNK`] rows that never cross a shape;
 //! every sum over rows adds per-chunk partial sums in chunk order, so results do not depend on
@@ -19,7 +20,7 @@ use rayon::prelude::*;
 use super::elementwise::{
     Dropout, RowTerm, activation_backward, dot_rows, finish_rows, outer_rows,
 };
-use super::matmul::{MatMut, MatRef, matmul, matmul_over_rows};
+use super::matmul::{MatMut, MatRef, ROW_BLOCK, matmul};
 use crate::model::decoder::LEAKY_SLOPE;
 
 /// Rows per chunk of the row passes: each chunk's GEMM and elementwise pass run back to back on
@@ -316,6 +317,11 @@ pub(super) fn forward_logits(
 }
 
 /// Runs one network forward; `dropout` draws masks when given and the network has dropout.
+///
+/// Each chunk of rows runs through every layer on one worker while its activations are in that
+/// core's cache (as [`forward_logits`] does), writing every layer's output for the backward
+/// pass; the per-shape terms and the dropout masks are formed first, layer by layer, in the
+/// burn path's order of draws.
 pub(super) fn forward(
     plan: &NetworkPlan,
     params: &[f32],
@@ -337,15 +343,10 @@ pub(super) fn forward(
 
     for (index, layer) in plan.hidden.iter().enumerate() {
         let out = layer.outputs;
-        let weight = &effective[index].weight;
-        let weights = MatRef::row_major(weight, layer.inputs, out);
-        let (done, rest) = buffers.activations.split_at_mut(index);
-        let h = &mut rest[0];
-        h.resize(rows * out, 0.0);
-        let carried = layer.carried;
-        let previous = (carried > 0).then(|| &done[index - 1][..]);
-        let bias = &params[layer.bias..layer.bias + out];
+        buffers.activations[index].resize(rows * out, 0.0);
         if layer.receives_input {
+            let weights = MatRef::row_major(&effective[index].weight, layer.inputs, out);
+            let bias = &params[layer.bias..layer.bias + out];
             let term = &mut buffers.shape_terms[index];
             term.resize(input.shapes * out, 0.0);
             matmul(
@@ -361,74 +362,79 @@ pub(super) fn forward(
                 }
             }
         }
-        let mask = &mut buffers.masks[index];
         if dropout_on {
+            let mask = &mut buffers.masks[index];
             mask.resize(rows * out, 0);
             if let Some(rng) = dropout.as_deref_mut() {
                 draw_mask(mask, plan.dropout, rng);
             }
         }
-        let xyz_rows = layer.receives_input.then(|| {
-            let at = (layer.carried + ld) * out;
-            &weight[at..at + 3 * out]
-        });
-        let term = &buffers.shape_terms[index];
-        let h_chunks = split_chunks(h, input.chunks, out);
-        let mask_chunks: Vec<Option<&mut [u8]>> = if dropout_on {
-            split_chunks(mask, input.chunks, out)
-                .into_iter()
-                .map(Some)
-                .collect()
-        } else {
-            input.chunks.iter().map(|_| None).collect()
-        };
-        // Each chunk's product and its elementwise pass run back to back on one worker, so the
-        // pass reads the rows while they are still in that core's cache.
-        h_chunks
-            .into_par_iter()
-            .zip(mask_chunks)
-            .zip(input.chunks.par_iter())
-            .for_each(|((h_rows, mask_rows), chunk)| {
-                if let Some(previous) = previous {
-                    let range = chunk.start * carried..(chunk.start + chunk.len) * carried;
+    }
+    buffers.raw.resize(rows, 0.0);
+    buffers.logits.resize(rows, 0.0);
+
+    let NetworkBuffers {
+        activations,
+        masks,
+        shape_terms,
+        raw,
+        logits,
+        ..
+    } = buffers;
+    let mut chunk_activations: Vec<Vec<&mut [f32]>> = input
+        .chunks
+        .iter()
+        .map(|_| Vec::with_capacity(layers))
+        .collect();
+    for (activation, layer) in activations.iter_mut().zip(&plan.hidden) {
+        let parts = split_chunks(activation, input.chunks, layer.outputs);
+        for (slot, part) in chunk_activations.iter_mut().zip(parts) {
+            slot.push(part);
+        }
+    }
+    let masks = dropout_on.then_some(&masks[..]);
+    let shape_terms = &shape_terms[..];
+    let output_weight = &effective[layers].weight;
+    let output_bias = params[plan.output.bias];
+    chunk_activations
+        .into_par_iter()
+        .zip(split_chunks(raw, input.chunks, 1))
+        .zip(split_chunks(logits, input.chunks, 1))
+        .zip(input.chunks.par_iter())
+        .for_each(|(((mut outputs, raw), logits), chunk)| {
+            for (index, layer) in plan.hidden.iter().enumerate() {
+                let out = layer.outputs;
+                let weight = &effective[index].weight;
+                let (done, rest) = outputs.split_at_mut(index);
+                let h_rows = &mut *rest[0];
+                let carried = layer.carried;
+                if carried > 0 {
                     matmul(
                         MatMut::row_major(h_rows, chunk.len, out),
-                        MatRef::row_major(&previous[range], chunk.len, carried),
-                        weights.rows(0, carried),
+                        MatRef::row_major(&*done[index - 1], chunk.len, carried),
+                        MatRef::row_major(weight, layer.inputs, out).rows(0, carried),
                         false,
                         1,
                     );
                 }
-                let term = match xyz_rows {
-                    Some(weights) => RowTerm::Input {
-                        base: &term[chunk.shape * out..(chunk.shape + 1) * out],
+                let term = if layer.receives_input {
+                    let at = (carried + ld) * out;
+                    RowTerm::Input {
+                        base: &shape_terms[index][chunk.shape * out..(chunk.shape + 1) * out],
                         xyz: &input.xyz[3 * chunk.start..3 * (chunk.start + chunk.len)],
-                        weights,
-                        carried: previous.is_some(),
-                    },
-                    None => RowTerm::Bias(bias),
+                        weights: &weight[at..at + 3 * out],
+                        carried: carried > 0,
+                    }
+                } else {
+                    RowTerm::Bias(&params[layer.bias..layer.bias + out])
                 };
-                let dropout = mask_rows.map(|keep| Dropout {
-                    keep: &*keep,
+                let dropout = masks.map(|masks| Dropout {
+                    keep: &masks[index][chunk.start * out..(chunk.start + chunk.len) * out],
                     scale: keep_scale,
                 });
                 finish_rows(h_rows, out, term, dropout);
-            });
-    }
-
-    let output = &plan.output;
-    let last = &buffers.activations[layers - 1];
-    let output_weight = &effective[layers].weight;
-    let bias = params[output.bias];
-    buffers.raw.resize(rows, 0.0);
-    buffers.logits.resize(rows, 0.0);
-    buffers
-        .raw
-        .par_chunks_mut(ROW_CHUNK)
-        .zip(buffers.logits.par_chunks_mut(ROW_CHUNK))
-        .zip(last.par_chunks(ROW_CHUNK * output.inputs))
-        .for_each(|((raw, logits), rows)| {
-            dot_rows(raw, rows, output_weight, bias);
+            }
+            dot_rows(raw, &*outputs[layers - 1], output_weight, output_bias);
             for (logit, raw) in logits.iter_mut().zip(raw.iter()) {
                 *logit = plan.output_logit(*raw);
             }
@@ -442,14 +448,15 @@ fn leaky(x: f32) -> f32 {
 /// Scratch space of a backward pass, shared by both networks.
 #[derive(Debug, Default)]
 pub(super) struct BackwardScratch {
-    current: Vec<f32>,
-    next: Vec<f32>,
+    /// Column sums of every chunk's pre-activation gradient, `[chunks, layers, max_width]`.
     partials: Vec<f32>,
     shape_sums: Vec<f32>,
     weight_grad: Vec<f32>,
     raw_grad: Vec<f32>,
-    /// The row blocks' partial weight gradients (`matmul_over_rows`).
+    /// The row blocks' partial weight gradients: per block, every layer's
+    /// `[carried + 3 (input layers), outputs]` product, the output layer's in `output_blocks`.
     row_blocks: Vec<f32>,
+    output_blocks: Vec<f32>,
 }
 
 /// Which gradients a backward pass produces.
@@ -461,8 +468,53 @@ pub(super) struct GradientTargets<'a> {
     pub latents: &'a mut [f32],
 }
 
+/// Consecutive chunks of at most [`ROW_BLOCK`] rows in all (a chunk longer than that alone),
+/// as ranges of chunk indices: the units of work of the backward pass. A block's rows are
+/// contiguous, and the blocks depend on the chunks alone, never on the thread count.
+fn row_blocks(chunks: &[RowChunk]) -> Vec<std::ops::Range<usize>> {
+    let mut blocks = Vec::new();
+    let (mut first, mut rows) = (0, 0);
+    for (index, chunk) in chunks.iter().enumerate() {
+        if rows > 0 && rows + chunk.len > ROW_BLOCK {
+            blocks.push(first..index);
+            (first, rows) = (index, 0);
+        }
+        rows += chunk.len;
+    }
+    if rows > 0 {
+        blocks.push(first..chunks.len());
+    }
+    blocks
+}
+
+/// Offsets of each hidden layer's product within one block's weight-gradient partials, and
+/// their total: `carried` rows for the carried activation and 3 for the coordinates of a layer
+/// that reads the input, `outputs` columns.
+fn block_layout(plan: &NetworkPlan) -> (Vec<usize>, usize) {
+    let mut offsets = Vec::with_capacity(plan.hidden.len());
+    let mut total = 0;
+    for layer in &plan.hidden {
+        offsets.push(total);
+        total += (layer.carried + if layer.receives_input { 3 } else { 0 }) * layer.outputs;
+    }
+    (offsets, total)
+}
+
+/// One worker's pre-activation gradients of a block in the backward pass.
+#[derive(Default)]
+struct BlockGradients {
+    current: Vec<f32>,
+    next: Vec<f32>,
+}
+
 /// Runs the backward pass of one network from the gradient of its logit, after [`forward`]
 /// filled `buffers` with the same inputs.
+///
+/// Each block of rows ([`row_blocks`]) runs back through every layer on one worker: per chunk
+/// the gradient of the carried activation (a GEMM) and its activation backward, per block the
+/// weight gradients' partial products while the block's rows are in cache. The partials are
+/// then added in block order and the row sums in chunk order, so the result depends on the
+/// batch, never on the thread count.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn backward(
     plan: &NetworkPlan,
@@ -479,11 +531,11 @@ pub(super) fn backward(
         params: mut param_grads,
         latents: latent_grads,
     } = targets;
-    let rows = input.rows;
     let layers = plan.hidden.len();
     let ld = plan.latent_dim;
     let keep_scale = 1.0 / (1.0 - plan.dropout);
     let chunks = input.chunks;
+    let with_params = param_grads.is_some();
     latent_grads.fill(0.0);
 
     // Through the optional output LeakyReLU.
@@ -499,59 +551,183 @@ pub(super) fn backward(
         }));
     let raw_grad = &scratch.raw_grad;
 
-    let output = &plan.output;
-    let last = &buffers.activations[layers - 1];
-    if let Some(grads) = param_grads.as_deref_mut() {
-        let width = output.inputs;
-        matmul_over_rows(
-            MatMut::row_major(&mut grads[output.weight..output.weight + width], width, 1),
-            MatRef::row_major(last, rows, width),
-            MatRef::row_major(raw_grad, rows, 1),
-            &mut scratch.row_blocks,
-        );
-        grads[output.bias] = raw_grad.iter().map(|g| f64::from(*g)).sum::<f64>() as f32;
-    }
-
-    // The gradient of the last hidden output is the outer product raw_grad ⊗ w_out; it is formed
-    // chunk by chunk together with the activation backward.
+    let blocks = row_blocks(chunks);
     let max_width = plan.max_width();
-    scratch.current.resize(rows * max_width, 0.0);
-    scratch.next.resize(rows * max_width, 0.0);
-    scratch.partials.resize(chunks.len() * max_width, 0.0);
+    let (offsets, per_block) = block_layout(plan);
+    let last = &buffers.activations[layers - 1];
+    let output_width = plan.output.inputs;
+    scratch
+        .partials
+        .resize(chunks.len() * layers * max_width, 0.0);
+    // Every value the pass reads back is written first, so stale values from a resize do no
+    // harm.
+    let (block_len, output_len) = if with_params {
+        (per_block, output_width)
+    } else {
+        (0, 0)
+    };
+    scratch.row_blocks.resize(blocks.len() * block_len, 0.0);
+    scratch.output_blocks.resize(blocks.len() * output_len, 0.0);
+    let mut partial_parts = Vec::with_capacity(blocks.len());
+    let mut rest = &mut scratch.partials[..];
+    for block in &blocks {
+        let (head, tail) = rest.split_at_mut(block.len() * layers * max_width);
+        partial_parts.push(head);
+        rest = tail;
+    }
     let w_out = &effective[layers].weight;
-    {
-        let cols = output.inputs;
-        let masks = buffers.dropout_active.then_some(&buffers.masks[layers - 1]);
-        let grad_chunks = split_chunks(&mut scratch.current[..rows * cols], chunks, cols);
-        grad_chunks
-            .into_par_iter()
-            .zip(scratch.partials.par_chunks_mut(max_width))
-            .zip(chunks.par_iter())
-            .for_each(|((grad_rows, partial), chunk)| {
-                let range = chunk.start..chunk.start + chunk.len;
-                outer_rows(grad_rows, &raw_grad[range], w_out);
-                let range = chunk.start * cols..(chunk.start + chunk.len) * cols;
-                activation_backward(
-                    grad_rows,
-                    &last[range.clone()],
-                    masks.map(|m| Dropout {
-                        keep: &m[range],
+    let masks = buffers.dropout_active.then_some(&buffers.masks[..]);
+    let weight_parts: Vec<Option<&mut [f32]>> = if with_params {
+        scratch.row_blocks.chunks_mut(per_block).map(Some).collect()
+    } else {
+        blocks.iter().map(|_| None).collect()
+    };
+    let output_parts: Vec<Option<&mut [f32]>> = if with_params {
+        scratch
+            .output_blocks
+            .chunks_mut(output_width)
+            .map(Some)
+            .collect()
+    } else {
+        blocks.iter().map(|_| None).collect()
+    };
+    blocks
+        .par_iter()
+        .zip(partial_parts)
+        .zip(weight_parts)
+        .zip(output_parts)
+        .for_each_init(
+            BlockGradients::default,
+            |gradients, (((block, partials), mut weights_part), output_part)| {
+                let block_chunks = &chunks[block.clone()];
+                let first_row = block_chunks[0].start;
+                let block_rows: usize = block_chunks.iter().map(|c| c.len).sum();
+                let BlockGradients { current, next } = gradients;
+                current.resize(block_rows * max_width, 0.0);
+                next.resize(block_rows * max_width, 0.0);
+                let partial = |chunk: usize, layer: usize| {
+                    let at = (chunk * layers + layer) * max_width;
+                    at..at + max_width
+                };
+                let dropout_of = |layer: usize, chunk: &RowChunk, cols: usize| {
+                    masks.map(|masks| Dropout {
+                        keep: &masks[layer][chunk.start * cols..(chunk.start + chunk.len) * cols],
                         scale: keep_scale,
-                    }),
-                    cols,
-                    partial,
-                );
-            });
+                    })
+                };
+                let rows_of = |chunk: &RowChunk, cols: usize| {
+                    (chunk.start - first_row) * cols..(chunk.start - first_row + chunk.len) * cols
+                };
+                let global_rows = |cols: usize| first_row * cols..(first_row + block_rows) * cols;
+
+                if let Some(product) = output_part {
+                    matmul(
+                        MatMut::row_major(product, output_width, 1),
+                        MatRef::row_major(
+                            &last[global_rows(output_width)],
+                            block_rows,
+                            output_width,
+                        )
+                        .t(),
+                        MatRef::row_major(&raw_grad[global_rows(1)], block_rows, 1),
+                        false,
+                        1,
+                    );
+                }
+                // The last hidden output's gradient is the outer product raw_grad ⊗ w_out.
+                for (local, chunk) in block_chunks.iter().enumerate() {
+                    let cols = output_width;
+                    let grad_rows = &mut current[rows_of(chunk, cols)];
+                    outer_rows(
+                        grad_rows,
+                        &raw_grad[chunk.start..chunk.start + chunk.len],
+                        w_out,
+                    );
+                    let range = partial(local, layers - 1);
+                    activation_backward(
+                        grad_rows,
+                        &last[chunk.start * cols..(chunk.start + chunk.len) * cols],
+                        dropout_of(layers - 1, chunk, cols),
+                        cols,
+                        &mut partials[range],
+                    );
+                }
+                for index in (0..layers).rev() {
+                    let layer = &plan.hidden[index];
+                    let (out, carried) = (layer.outputs, layer.carried);
+                    let weight = &effective[index].weight;
+                    let dpre = &current[..block_rows * out];
+                    if let Some(part) = weights_part.as_deref_mut() {
+                        let at = offsets[index];
+                        if carried > 0 {
+                            let previous = &buffers.activations[index - 1];
+                            matmul(
+                                MatMut::row_major(&mut part[at..at + carried * out], carried, out),
+                                MatRef::row_major(
+                                    &previous[global_rows(carried)],
+                                    block_rows,
+                                    carried,
+                                )
+                                .t(),
+                                MatRef::row_major(dpre, block_rows, out),
+                                false,
+                                1,
+                            );
+                        }
+                        if layer.receives_input {
+                            let at = at + carried * out;
+                            matmul(
+                                MatMut::row_major(&mut part[at..at + 3 * out], 3, out),
+                                MatRef::row_major(&input.xyz[global_rows(3)], block_rows, 3).t(),
+                                MatRef::row_major(dpre, block_rows, out),
+                                false,
+                                1,
+                            );
+                        }
+                    }
+                    if index == 0 {
+                        break;
+                    }
+                    let previous = &buffers.activations[index - 1];
+                    for (local, chunk) in block_chunks.iter().enumerate() {
+                        let grad_rows = &mut next[rows_of(chunk, carried)];
+                        matmul(
+                            MatMut::row_major(grad_rows, chunk.len, carried),
+                            MatRef::row_major(&dpre[rows_of(chunk, out)], chunk.len, out),
+                            MatRef::row_major(weight, layer.inputs, out)
+                                .rows(0, carried)
+                                .t(),
+                            false,
+                            1,
+                        );
+                        let range = partial(local, index - 1);
+                        activation_backward(
+                            grad_rows,
+                            &previous[chunk.start * carried..(chunk.start + chunk.len) * carried],
+                            dropout_of(index - 1, chunk, carried),
+                            carried,
+                            &mut partials[range],
+                        );
+                    }
+                    std::mem::swap(current, next);
+                }
+            },
+        );
+
+    if let Some(grads) = param_grads.as_deref_mut() {
+        let output = &plan.output;
+        let dw = &mut grads[output.weight..output.weight + output_width];
+        sum_blocks(dw, &scratch.output_blocks, output_width, 0);
+        grads[output.bias] = raw_grad.iter().map(|g| f64::from(*g)).sum::<f64>() as f32;
     }
 
     for index in (0..layers).rev() {
         let layer = &plan.hidden[index];
         let out = layer.outputs;
-        let weight = &effective[index].weight;
-        let weights = MatRef::row_major(weight, layer.inputs, out);
-        let dpre = &scratch.current[..rows * out];
+        let weights = MatRef::row_major(&effective[index].weight, layer.inputs, out);
 
-        // Row sums of dpre, per shape for a layer that reads the latent, else over all rows.
+        // Row sums of the layer's pre-activation gradient, per shape for a layer that reads
+        // the latent, else over all rows, from the chunks' partials in chunk order.
         let segments = if layer.receives_input {
             input.shapes
         } else {
@@ -560,11 +736,12 @@ pub(super) fn backward(
         scratch.shape_sums.resize(segments * out, 0.0);
         {
             let mut sums = vec![0.0f64; segments * out];
-            for (chunk, partial) in chunks.iter().zip(scratch.partials.chunks_exact(max_width)) {
+            for (chunk_index, chunk) in chunks.iter().enumerate() {
                 let segment = if layer.receives_input { chunk.shape } else { 0 };
+                let at = (chunk_index * layers + index) * max_width;
                 for (s, p) in sums[segment * out..(segment + 1) * out]
                     .iter_mut()
-                    .zip(partial)
+                    .zip(&scratch.partials[at..at + out])
                 {
                     *s += f64::from(*p);
                 }
@@ -588,29 +765,24 @@ pub(super) fn backward(
         if let Some(grads) = param_grads.as_deref_mut() {
             let dw = &mut scratch.weight_grad;
             dw.resize(layer.inputs * out, 0.0);
-            if layer.carried > 0 {
-                matmul_over_rows(
-                    MatMut::row_major(&mut dw[..layer.carried * out], layer.carried, out),
-                    MatRef::row_major(&buffers.activations[index - 1], rows, layer.carried),
-                    MatRef::row_major(dpre, rows, out),
-                    &mut scratch.row_blocks,
-                );
+            let (carried, at) = (layer.carried, offsets[index]);
+            if carried > 0 {
+                sum_blocks(&mut dw[..carried * out], &scratch.row_blocks, per_block, at);
             }
             if layer.receives_input {
-                let at = layer.carried * out;
                 matmul(
-                    MatMut::row_major(&mut dw[at..at + ld * out], ld, out),
+                    MatMut::row_major(&mut dw[carried * out..(carried + ld) * out], ld, out),
                     MatRef::row_major(latents, input.shapes, ld).t(),
                     MatRef::row_major(shape_sums, input.shapes, out),
                     false,
                     input.threads,
                 );
-                let at = (layer.carried + ld) * out;
-                matmul_over_rows(
-                    MatMut::row_major(&mut dw[at..at + 3 * out], 3, out),
-                    MatRef::row_major(input.xyz, rows, 3),
-                    MatRef::row_major(dpre, rows, out),
-                    &mut scratch.row_blocks,
+                let xyz_at = (carried + ld) * out;
+                sum_blocks(
+                    &mut dw[xyz_at..xyz_at + 3 * out],
+                    &scratch.row_blocks,
+                    per_block,
+                    at + carried * out,
                 );
             }
             let bias_grad = &mut grads[layer.bias..layer.bias + out];
@@ -622,38 +794,22 @@ pub(super) fn backward(
             }
             weight_norm_backward(layer, params, &effective[index], dw, grads);
         }
+    }
+}
 
-        if index > 0 {
-            let carried = layer.carried;
-            let previous = &buffers.activations[index - 1];
-            let masks = buffers.dropout_active.then_some(&buffers.masks[index - 1]);
-            let grad_chunks = split_chunks(&mut scratch.next[..rows * carried], chunks, carried);
-            grad_chunks
-                .into_par_iter()
-                .zip(scratch.partials.par_chunks_mut(max_width))
-                .zip(chunks.par_iter())
-                .for_each(|((grad_rows, partial), chunk)| {
-                    let rows = chunk.start * out..(chunk.start + chunk.len) * out;
-                    matmul(
-                        MatMut::row_major(grad_rows, chunk.len, carried),
-                        MatRef::row_major(&dpre[rows], chunk.len, out),
-                        weights.rows(0, carried).t(),
-                        false,
-                        1,
-                    );
-                    let range = chunk.start * carried..(chunk.start + chunk.len) * carried;
-                    activation_backward(
-                        grad_rows,
-                        &previous[range.clone()],
-                        masks.map(|m| Dropout {
-                            keep: &m[range],
-                            scale: keep_scale,
-                        }),
-                        carried,
-                        partial,
-                    );
-                });
-            std::mem::swap(&mut scratch.current, &mut scratch.next);
+/// `dst` = the sum, in block order, of every block's partial at `offset` within blocks of
+/// `stride` values of `partials`.
+fn sum_blocks(dst: &mut [f32], partials: &[f32], stride: usize, offset: usize) {
+    let len = dst.len();
+    let mut blocks = partials.chunks_exact(stride);
+    let Some(first) = blocks.next() else {
+        dst.fill(0.0);
+        return;
+    };
+    dst.copy_from_slice(&first[offset..offset + len]);
+    for block in blocks {
+        for (d, p) in dst.iter_mut().zip(&block[offset..offset + len]) {
+            *d += p;
         }
     }
 }

@@ -645,30 +645,33 @@ fn results_do_not_depend_on_the_thread_count() {
     let config = ShapeDecoderConfig::tiny();
     let model = burn_model(&config, 1);
     let pair = FusedDecoderPair::from_decoder(&model).unwrap();
-    let inputs = inputs(&config, 3, 700, 2);
-    let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
-            let mut workspace = FusedWorkspace::new(threads);
-            let mut rng = ChaCha8Rng::seed_from_u64(4);
-            let report = pair
-                .loss_and_gradients(
-                    &mut workspace,
-                    &inputs.batch(),
-                    &objective(Mode::Train, &inputs),
-                    GradientScope::All,
-                    Some(&mut rng),
-                )
+    // One block of the backward pass per shape, then blocks of three shapes each.
+    for (shapes, points) in [(3, 700), (5, 300)] {
+        let inputs = inputs(&config, shapes, points, 2);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
                 .unwrap();
-            (report, workspace.gradients().clone())
-        })
-    };
-    let one = run(1);
-    assert_eq!(one, run(2));
-    assert_eq!(one, run(3));
+            pool.install(|| {
+                let mut workspace = FusedWorkspace::new(threads);
+                let mut rng = ChaCha8Rng::seed_from_u64(4);
+                let report = pair
+                    .loss_and_gradients(
+                        &mut workspace,
+                        &inputs.batch(),
+                        &objective(Mode::Train, &inputs),
+                        GradientScope::All,
+                        Some(&mut rng),
+                    )
+                    .unwrap();
+                (report, workspace.gradients().clone())
+            })
+        };
+        let one = run(1);
+        assert_eq!(one, run(2));
+        assert_eq!(one, run(3));
+    }
 }
 
 #[test]
