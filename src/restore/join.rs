@@ -211,9 +211,12 @@ impl FractureJoin {
             .collect();
         if let Some(depth) = skin_depth.filter(|&d| d > config.sliver) {
             let (deep, _) = networks(&probes_at(depth));
-            for (face, &c) in fracture_face.iter_mut().zip(&deep) {
-                *face &= c >= 0.5;
-            }
+            let reaches: Vec<bool> = fracture_face
+                .iter()
+                .zip(&deep)
+                .map(|(&face, &c)| face && c >= 0.5)
+                .collect();
+            fracture_face = keep_near_deep_faces(&normals, &fracture_face, &reaches, depth);
         }
         let outward = normals
             .iter()
@@ -290,6 +293,55 @@ impl FractureJoin {
             })
             .collect()
     }
+}
+
+/// The fracture face under the skin cut: a triangle that Ĉ passes by the sliver (`shallow`) stays
+/// fracture face when Ĉ also reaches `depth` past it (`deep`) or past a triangle of the shallow
+/// face whose centroid lies within `depth` of its own. The relief of a real fracture face tilts
+/// single triangles so far that their deep probe leaves a thin part sideways; cutting behind
+/// those opened gaps all along the break (stop 19: the interface 2.5–4× farther on chairs and
+/// vases). An overshoot over the skin fails the deep probe over its whole area, so only a band
+/// `depth` wide along the rim of the true face is spared there.
+fn keep_near_deep_faces(
+    normals: &[Option<(Vec3, Vec3)>],
+    shallow: &[bool],
+    deep: &[bool],
+    depth: f32,
+) -> Vec<bool> {
+    use std::collections::HashMap;
+    let cell_of = |p: Vec3| (p / depth).floor().as_ivec3();
+    let mut cells: HashMap<glam::IVec3, Vec<Vec3>> = HashMap::new();
+    for (normal, &reaches) in normals.iter().zip(deep) {
+        if let (Some((centroid, _)), true) = (normal, reaches) {
+            cells.entry(cell_of(*centroid)).or_default().push(*centroid);
+        }
+    }
+    normals
+        .par_iter()
+        .zip(shallow.par_iter().zip(deep))
+        .with_min_len(MIN_POINTS_PER_TASK)
+        .map(|(normal, (&shallow, &reaches))| {
+            let Some((centroid, _)) = normal else {
+                return false;
+            };
+            if !shallow || reaches {
+                return reaches;
+            }
+            let cell = cell_of(*centroid);
+            (-1..=1).any(|x| {
+                (-1..=1).any(|y| {
+                    (-1..=1).any(|z| {
+                        cells
+                            .get(&(cell + glam::IVec3::new(x, y, z)))
+                            .is_some_and(|near| {
+                                near.iter()
+                                    .any(|q| q.distance_squared(*centroid) <= depth * depth)
+                            })
+                    })
+                })
+            })
+        })
+        .collect()
 }
 
 /// Points sampled in each piece's box by [`FractureJoin::piece_that_continues_f`].
@@ -426,6 +478,19 @@ mod tests {
                 vec![0.0; points.len()],
             )
         })
+    }
+
+    #[test]
+    fn a_tilted_triangle_near_the_deep_face_stays_fracture_face() {
+        let at = |x: f32| Some((Vec3::new(x, 0.0, 0.0), Vec3::Y));
+        // Reaches deep; tilted beside it; tilted far away (an overshoot); skin; degenerate.
+        let normals = [at(0.0), at(0.03), at(0.2), at(0.01), None];
+        let shallow = [true, true, true, false, true];
+        let deep = [true, false, false, false, false];
+        assert_eq!(
+            keep_near_deep_faces(&normals, &shallow, &deep, 0.05),
+            vec![true, true, false, false, false]
+        );
     }
 
     #[test]
