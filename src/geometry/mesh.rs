@@ -8,6 +8,8 @@ use std::collections::HashMap;
 use glam::Vec3;
 use thiserror::Error;
 
+use super::point_grid::PointGrid;
+
 /// Why a mesh's arrays do not describe a valid triangle mesh.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum MeshError {
@@ -263,32 +265,13 @@ impl Mesh {
         let mut remap = vec![u32::MAX; self.positions.len()];
         let mut positions: Vec<[f32; 3]> = Vec::new();
         if tolerance > 0.0 {
-            let inv = 1.0 / tolerance;
-            let cell_of = |p: Vec3| (p * inv).floor().as_ivec3();
-            let mut cells: HashMap<glam::IVec3, Vec<u32>> = HashMap::new();
+            let mut grid = PointGrid::new(tolerance);
             for (i, &p) in self.positions.iter().enumerate() {
                 let v = Vec3::from(p);
-                let c = cell_of(v);
-                let mut found = None;
-                'search: for dz in -1..=1 {
-                    for dy in -1..=1 {
-                        for dx in -1..=1 {
-                            let key = c + glam::IVec3::new(dx, dy, dz);
-                            if let Some(list) = cells.get(&key) {
-                                for &j in list {
-                                    if Vec3::from(positions[j as usize]).distance(v) <= tolerance {
-                                        found = Some(j);
-                                        break 'search;
-                                    }
-                                }
-                            }
-                        }
-                    }
-                }
-                remap[i] = found.unwrap_or_else(|| {
+                remap[i] = grid.find_within(v).unwrap_or_else(|| {
                     let j = positions.len() as u32;
                     positions.push(p);
-                    cells.entry(c).or_default().push(j);
+                    grid.insert(v, j);
                     j
                 });
             }

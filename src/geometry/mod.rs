@@ -6,6 +6,7 @@ pub mod io;
 pub mod marching_cubes;
 pub mod mesh;
 pub mod metrics;
+pub mod point_grid;
 pub mod sampling;
 pub mod transform;
 pub mod winding;

@@ -32,6 +32,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::extract::largest_components;
+use crate::geometry::point_grid::PointGrid;
 use crate::geometry::sampling::sample_box;
 use crate::geometry::winding::WindingNumber;
 use crate::geometry::{Mesh, Occupancy};
@@ -308,38 +309,20 @@ fn keep_near_deep_faces(
     deep: &[bool],
     depth: f32,
 ) -> Vec<bool> {
-    use std::collections::HashMap;
-    let cell_of = |p: Vec3| (p / depth).floor().as_ivec3();
-    let mut cells: HashMap<glam::IVec3, Vec<Vec3>> = HashMap::new();
+    let mut grid = PointGrid::new(depth);
     for (normal, &reaches) in normals.iter().zip(deep) {
         if let (Some((centroid, _)), true) = (normal, reaches) {
-            cells.entry(cell_of(*centroid)).or_default().push(*centroid);
+            grid.insert(*centroid, ());
         }
     }
     normals
         .par_iter()
         .zip(shallow.par_iter().zip(deep))
         .with_min_len(MIN_POINTS_PER_TASK)
-        .map(|(normal, (&shallow, &reaches))| {
-            let Some((centroid, _)) = normal else {
-                return false;
-            };
-            if !shallow || reaches {
-                return reaches;
-            }
-            let cell = cell_of(*centroid);
-            (-1..=1).any(|x| {
-                (-1..=1).any(|y| {
-                    (-1..=1).any(|z| {
-                        cells
-                            .get(&(cell + glam::IVec3::new(x, y, z)))
-                            .is_some_and(|near| {
-                                near.iter()
-                                    .any(|q| q.distance_squared(*centroid) <= depth * depth)
-                            })
-                    })
-                })
-            })
+        .map(|(normal, (&shallow, &reaches))| match normal {
+            Some((centroid, _)) if shallow && !reaches => grid.find_within(*centroid).is_some(),
+            Some(_) => reaches,
+            None => false,
         })
         .collect()
 }

@@ -605,16 +605,24 @@ pub(super) fn backward(
                 let BlockGradients { current, next } = gradients;
                 current.resize(block_rows * max_width, 0.0);
                 next.resize(block_rows * max_width, 0.0);
-                let partial = |chunk: usize, layer: usize| {
-                    let at = (chunk * layers + layer) * max_width;
-                    at..at + max_width
-                };
-                let dropout_of = |layer: usize, chunk: &RowChunk, cols: usize| {
-                    masks.map(|masks| Dropout {
-                        keep: &masks[layer][chunk.start * cols..(chunk.start + chunk.len) * cols],
-                        scale: keep_scale,
-                    })
-                };
+                // Hidden layer `layer`'s activation backward of one chunk (`local` within the
+                // block), its column sums into that chunk's partial for the layer.
+                let mut activation_backward_of =
+                    |grad_rows: &mut [f32], local: usize, chunk: &RowChunk, layer: usize| {
+                        let cols = plan.hidden[layer].outputs;
+                        let rows = chunk.start * cols..(chunk.start + chunk.len) * cols;
+                        let at = (local * layers + layer) * max_width;
+                        activation_backward(
+                            grad_rows,
+                            &buffers.activations[layer][rows.clone()],
+                            masks.map(|masks| Dropout {
+                                keep: &masks[layer][rows],
+                                scale: keep_scale,
+                            }),
+                            cols,
+                            &mut partials[at..at + max_width],
+                        );
+                    };
                 let rows_of = |chunk: &RowChunk, cols: usize| {
                     (chunk.start - first_row) * cols..(chunk.start - first_row + chunk.len) * cols
                 };
@@ -643,14 +651,7 @@ pub(super) fn backward(
                         &raw_grad[chunk.start..chunk.start + chunk.len],
                         w_out,
                     );
-                    let range = partial(local, layers - 1);
-                    activation_backward(
-                        grad_rows,
-                        &last[chunk.start * cols..(chunk.start + chunk.len) * cols],
-                        dropout_of(layers - 1, chunk, cols),
-                        cols,
-                        &mut partials[range],
-                    );
+                    activation_backward_of(grad_rows, local, chunk, layers - 1);
                 }
                 for index in (0..layers).rev() {
                     let layer = &plan.hidden[index];
@@ -688,7 +689,6 @@ pub(super) fn backward(
                     if index == 0 {
                         break;
                     }
-                    let previous = &buffers.activations[index - 1];
                     for (local, chunk) in block_chunks.iter().enumerate() {
                         let grad_rows = &mut next[rows_of(chunk, carried)];
                         matmul(
@@ -700,14 +700,7 @@ pub(super) fn backward(
                             false,
                             1,
                         );
-                        let range = partial(local, index - 1);
-                        activation_backward(
-                            grad_rows,
-                            &previous[chunk.start * carried..(chunk.start + chunk.len) * carried],
-                            dropout_of(index - 1, chunk, carried),
-                            carried,
-                            &mut partials[range],
-                        );
+                        activation_backward_of(grad_rows, local, chunk, index - 1);
                     }
                     std::mem::swap(current, next);
                 }
