@@ -7,7 +7,8 @@ Prints, per data set of the file, CD x1e-4 at 30k points (mean / median over obj
 complete shape (C) and the restoration (R) for the DeepSDF-style baseline, DeepMend, ours w/o
 and w/ TTT (a method a class has no model for shows "– (n)"), and how often
 TTT lowered R (at 2000 points, as eval.md counts it); with --variant, the same two rows of ours under that label suffix beside them, and
-the join metrics of every ours method. Failed or skipped rows are counted, never averaged.
+the join metrics of every ours method; where the file has the complete_beyond_domain column, which
+objects the model frame holds and C over those. Failed or skipped rows are counted, never averaged.
 """
 import argparse
 import csv
@@ -15,6 +16,7 @@ import statistics
 from collections import defaultdict
 
 BASE, DEEPMEND, WITHOUT, WITH = "DeepSDF-style", "DeepMend", "ours w/o TTT", "ours w/ TTT"
+BEYOND = 1e-3  # BEYOND_DOMAIN_THRESHOLD of src/bin/shapemend/eval/report.rs
 
 
 def mean_median(values):
@@ -90,6 +92,27 @@ def main():
                 one = sum(r["pieces"] == "1" and r["watertight"] == "true" for r in got)
                 print(f"| {cls} | {m} | {pct('overlap')} | {pct('interface_mean')} | "
                       f"{pct('interface_p95')} | {pct('artefact_score')} | {one} of {len(got)} |")
+        if "complete_beyond_domain" not in rows[0]:
+            continue
+        print(f"\n{dataset}: objects whose true C reaches past the model domain in F's frame "
+              f"(more than {100 * BEYOND:.1f} % of its surface outside), and C x1e-4 at 30k points "
+              "(mean / median) over the objects inside\n")
+        print("| class | beyond | share of C beyond, mean % | " +
+              " | ".join(f"C {m}, inside" for m in methods) + " |")
+        print("|---|---:|---:|" + "---:|" * len(methods))
+        for cls in classes + ["all"]:
+            keys = [k for k in by if k[0] == dataset and (cls == "all" or k[1] == cls)]
+            share = {k: next(float(r["complete_beyond_domain"]) for r in by[k].values()
+                             if r["complete_beyond_domain"] != "") for k in keys}
+            beyond = [s for s in share.values() if s > BEYOND]
+            cells = [cls, f"{len(beyond)} of {len(keys)}",
+                     f"{100 * statistics.mean(beyond):.1f}" if beyond else "–"]
+            for m in methods:
+                values = [float(by[k][m]["cd_complete_dense_e4"]) for k in keys
+                          if share[k] <= BEYOND and m in by[k] and by[k][m]["status"] == "ok"
+                          and by[k][m]["cd_complete_dense_e4"] != ""]
+                cells.append(mean_median(values))
+            print("| " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

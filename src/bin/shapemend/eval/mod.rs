@@ -49,6 +49,8 @@ use shapemend::data::fracture::{FractureConfig, PartMeshes};
 use shapemend::data::shapes::ShapeClass;
 use shapemend::geometry::io::{MeshFormat, write_mesh};
 use shapemend::geometry::metrics::{DEFAULT_CHAMFER_SAMPLES, JoinReport, chamfer, join_report};
+use shapemend::geometry::sampling::sample_surface;
+use shapemend::geometry::transform::{MODEL_DOMAIN_HALF_EXTENT, Similarity};
 use shapemend::geometry::{Mesh, UpAxis};
 use shapemend::restore::job::{JobError, Progress, ProgressFn, RestoreOptions};
 use shapemend::seed::mix_seed;
@@ -303,6 +305,29 @@ pub struct TestObject {
     pub meshes: PartMeshes,
 }
 
+/// Surface samples of [`TestObject::complete_beyond_domain`].
+const DOMAIN_SAMPLES: usize = 20_000;
+
+impl TestObject {
+    /// Share of the true C's surface (by area) that lies outside the model domain
+    /// [−[`MODEL_DOMAIN_HALF_EXTENT`], +…]³ once the object is in the model frame a restore builds
+    /// from F alone: no model can predict that part of C, whatever its training.
+    pub fn complete_beyond_domain(&self) -> f64 {
+        let Some(frame) = Similarity::normalizing_mesh(&self.meshes.fractured, UpAxis::Y) else {
+            return f64::NAN;
+        };
+        let samples = sample_surface(&self.meshes.complete, DOMAIN_SAMPLES, self.shape_seed);
+        if samples.is_empty() {
+            return f64::NAN;
+        }
+        let outside = samples
+            .iter()
+            .filter(|s| frame.to_model(s.position).abs().max_element() > MODEL_DOMAIN_HALF_EXTENT)
+            .count();
+        outside as f64 / samples.len() as f64
+    }
+}
+
 /// Builds test object `index` of `class` for `dataset`.
 pub fn make_test_object(
     config: &EvalConfig,
@@ -423,6 +448,9 @@ pub struct ObjectRow {
     pub fracture_seed: u64,
     /// vol(R) / vol(C); NaN when the object could not be made.
     pub removed_fraction: f64,
+    /// Share of the true C's surface outside the model domain in F's frame
+    /// ([`TestObject::complete_beyond_domain`]); NaN when the object could not be made.
+    pub complete_beyond_domain: f64,
     /// The method's label.
     pub method: String,
     /// How it went.
@@ -567,6 +595,7 @@ pub fn evaluate(
                                 shape_seed,
                                 fracture_seed: fracture_seed(shape_seed),
                                 removed_fraction: f64::NAN,
+                                complete_beyond_domain: f64::NAN,
                                 method: label.clone(),
                                 status: RowStatus::Skipped(format!(
                                     "the test object could not be made: {error}"
@@ -648,6 +677,7 @@ fn evaluate_object(
         complete_normals: complete_dense.1,
         restoration_normals: restoration_dense.1,
     };
+    let beyond_domain = object.complete_beyond_domain();
     let outcomes = prepared.run(methods, &object.meshes.fractured, report)?;
     if let Some(root) = &config.save_meshes {
         save_object(root, object, labels, &outcomes)?;
@@ -664,6 +694,7 @@ fn evaluate_object(
             shape_seed: object.shape_seed,
             fracture_seed: object.fracture_seed,
             removed_fraction: object.removed_fraction,
+            complete_beyond_domain: beyond_domain,
             method: label.clone(),
             status: RowStatus::Ok,
             complete: None,

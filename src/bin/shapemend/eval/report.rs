@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use super::{EvalDataset, EvalError, EvalReport, ObjectRow, PartScore, RowStatus};
 use shapemend::data::shapes::ShapeClass;
 use shapemend::geometry::metrics::{ARTEFACT_RADIUS, INTERFACE_EPSILON, JoinReport};
+use shapemend::geometry::transform::MODEL_DOMAIN_HALF_EXTENT;
 
 /// Name of the Markdown tables in an output directory.
 pub const MARKDOWN_FILE: &str = "eval.md";
@@ -15,6 +16,10 @@ pub const CSV_FILE: &str = "eval.csv";
 
 /// Name of the cumulative error curves in an output directory.
 pub const CURVES_FILE: &str = "eval-curves.png";
+
+/// Share of C's surface outside the model domain above which an object counts as beyond the
+/// model frame's reach (a thousandth: sampling noise at the domain's face stays below).
+pub const BEYOND_DOMAIN_THRESHOLD: f64 = 1e-3;
 
 /// Tables print Chamfer distances in units of 1e-4, as the paper does.
 pub(super) const CD_SCALE: f64 = 1e4;
@@ -252,6 +257,7 @@ impl EvalReport {
             self.markdown_table(&mut out, dataset, true);
             self.markdown_join_table(&mut out, dataset);
             self.markdown_pairs(&mut out, dataset);
+            self.markdown_reach(&mut out, dataset);
         }
         let _ = writeln!(out, "## Methods\n");
         for (label, lines) in &self.methods {
@@ -403,6 +409,61 @@ impl EvalReport {
 
     /// Per pair of methods that ran on the same objects, on how many objects the later one's
     /// restoration CD is lower than the earlier one's (e.g. w/ TTT against w/o).
+    /// Which objects the model frame can hold: a true C that reaches past the model domain in
+    /// F's frame cannot be completed by any model, so C is also summarised over the others.
+    fn markdown_reach(&self, out: &mut String, dataset: EvalDataset) {
+        let Some((first, _)) = self.methods.first() else {
+            return;
+        };
+        let _ = writeln!(
+            out,
+            "## {dataset}: objects the model frame holds\n\nThe model frame is F's box scaled to \
+             longest side 1; a true C whose surface reaches past the model domain (half extent \
+             {MODEL_DOMAIN_HALF_EXTENT}) there is partly out of every model's reach. Beyond: \
+             objects with more than {:.1} % of C's surface outside (mean share of those). C at \
+             {} points over the objects inside.\n",
+            BEYOND_DOMAIN_THRESHOLD * 100.0,
+            self.config.dense_samples
+        );
+        let mut header = "| class | beyond | share beyond |".to_string();
+        let mut rule = "|---|---:|---:|".to_string();
+        for (label, _) in &self.methods {
+            header.push_str(&format!(" C {label}, inside |"));
+            rule.push_str("---:|");
+        }
+        let _ = writeln!(out, "{header}\n{rule}");
+        for class in self.table_classes() {
+            let objects: Vec<&ObjectRow> = self.rows_of(dataset, class, Some(first)).collect();
+            let beyond: Vec<f64> = objects
+                .iter()
+                .map(|r| r.complete_beyond_domain)
+                .filter(|&share| share > BEYOND_DOMAIN_THRESHOLD)
+                .collect();
+            let mut line = format!(
+                "| {} | {} of {} | {} |",
+                class.map_or("all".to_string(), |c| c.to_string()),
+                beyond.len(),
+                objects.len(),
+                percent(Stats::of(beyond.iter().copied()).mean),
+            );
+            for (label, _) in &self.methods {
+                let inside = Stats::of(
+                    self.rows_of(dataset, class, Some(label))
+                        .filter(|r| r.complete_beyond_domain <= BEYOND_DOMAIN_THRESHOLD)
+                        .filter_map(|r| r.complete)
+                        .map(|s| s.chamfer_dense),
+                );
+                line.push_str(&format!(
+                    " {} / {} |",
+                    scaled(inside.mean),
+                    scaled(inside.median)
+                ));
+            }
+            let _ = writeln!(out, "{line}");
+        }
+        let _ = writeln!(out);
+    }
+
     fn markdown_pairs(&self, out: &mut String, dataset: EvalDataset) {
         let labels = self.method_labels();
         let mut lines = Vec::new();
@@ -457,7 +518,7 @@ impl EvalReport {
              cd_restoration_dense_e4,nc_complete,nc_restoration,floor_complete_e4,\
              floor_restoration_e4,floor_complete_dense_e4,floor_restoration_dense_e4,floor_nc_complete,\
              floor_nc_restoration,seconds,overlap,interface_mean,interface_p95,artefact_score,\
-             pieces,watertight\n",
+             pieces,watertight,complete_beyond_domain\n",
         );
         for r in &self.rows {
             let score = |s: Option<PartScore>, pick: fn(&PartScore) -> f64, scale: f64| {
@@ -500,6 +561,7 @@ impl EvalReport {
                 r.join.map_or(String::new(), |j| number(j.artefact_score)),
                 r.join.map_or(String::new(), |j| j.pieces.to_string()),
                 r.join.map_or(String::new(), |j| j.watertight.to_string()),
+                number(r.complete_beyond_domain),
             ];
             let line: Vec<String> = fields.iter().map(|f| csv_field(f)).collect();
             out.push_str(&line.join(","));

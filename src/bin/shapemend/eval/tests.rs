@@ -291,6 +291,8 @@ fn an_evaluation_runs_every_method_and_writes_tables_csv_and_curves() {
         "| all | ours w/ TTT |",
         "| mug | DeepMend | skipped: no model file given |",
         "| mug | nothing | 1 (1 failed) | – | – | – | – |",
+        "## Dataset 2 (45–55 % removed): objects the model frame holds",
+        "| class | beyond | share beyond | C DeepSDF-style, inside |",
         "## Methods",
         "## Failures",
     ] {
@@ -320,6 +322,7 @@ fn an_evaluation_runs_every_method_and_writes_tables_csv_and_curves() {
     assert_eq!(value("cd_restoration_e4"), value("floor_restoration_e4"));
     assert!((value("cd_complete_e4") - one.complete.unwrap().chamfer * 1e4).abs() < 1e-5);
     assert_eq!(perfect_line[column("status")], "ok");
+    assert_eq!(value("complete_beyond_domain"), one.complete_beyond_domain);
 
     let decoder = png::Decoder::new(std::io::BufReader::new(
         std::fs::File::open(&files.curves).unwrap(),
@@ -544,4 +547,22 @@ fn real_meshes_from_a_manifest_are_stood_up_broken_and_scored() {
     assert!(report.rows[0].join.unwrap().overlap < 0.01);
     assert!(report.markdown().contains("1 mesh objects (Mug/m504.obj)"));
     assert!(report.markdown().contains("how the restoration joins F"));
+}
+
+/// Dataset-1 fractures never shrink F's box, so C stays inside the model domain; half a bottle
+/// (Dataset 2, object 0) leaves a quarter of C's surface out of every model's reach.
+#[test]
+fn complete_beyond_domain_tells_which_objects_the_frame_holds() {
+    let config = EvalConfig::default();
+    for index in 0..3 {
+        let object = config
+            .make_object(EvalDataset::One, ShapeClass::Bottle, index)
+            .unwrap();
+        assert_eq!(object.complete_beyond_domain(), 0.0, "object {index}");
+    }
+    let half = config
+        .make_object(EvalDataset::Two, ShapeClass::Bottle, 0)
+        .unwrap();
+    let share = half.complete_beyond_domain();
+    assert!((0.2..0.3).contains(&share), "share {share}");
 }
