@@ -321,6 +321,8 @@ fn a_folder_of_own_meshes_trains_and_evaluates_a_model() {
         "2",
         "--infer-starts",
         "0",
+        "--frame-side",
+        "0.5",
         "--out",
         s(&model),
     ]);
@@ -338,6 +340,8 @@ fn a_folder_of_own_meshes_trains_and_evaluates_a_model() {
     let file =
         shapemend::model::file::ModelFile::load(&model, &burn::prelude::Device::flex()).unwrap();
     assert_eq!(file.header().class_name, "pots");
+    // Trained in a frame with F at half size; the evaluation below restores in it.
+    assert_eq!(file.frame_side(), 0.5);
     // `--infer-starts 0` records no recommendation, as `model --infer-starts 0` clears one.
     assert_eq!(file.header().restore_defaults.infer_starts, None);
     // A class name that is not procedural needs --meshes.

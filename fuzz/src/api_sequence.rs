@@ -56,14 +56,9 @@ fn model_file_bytes() -> &'static [u8] {
         let decoder = config
             .init(&Device::flex(), &mut ChaCha8Rng::seed_from_u64(3))
             .expect("a valid architecture");
-        ModelFile::new(
-            decoder,
-            "fuzz",
-            "fractured-bbox-longest-side-1-y-up",
-            TrainingSummary::default(),
-        )
-        .save_to_bytes()
-        .expect("a model serialises")
+        ModelFile::new(decoder, "fuzz", 1.0, TrainingSummary::default())
+            .save_to_bytes()
+            .expect("a model serialises")
     })
 }
 

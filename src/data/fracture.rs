@@ -46,6 +46,7 @@ use thiserror::Error;
 
 use crate::data::samples::{SampleError, SampleSet, generate_samples};
 use crate::geometry::marching_cubes::marching_cubes_closed;
+use crate::geometry::transform::NORMALIZED_LONGEST_SIDE;
 use crate::geometry::winding::WindingNumber;
 use crate::geometry::{Aabb, GridSpec, Mesh, Occupancy, Similarity, Solid, UpAxis};
 use crate::seed::mix_seed;
@@ -180,6 +181,11 @@ pub struct FractureConfig {
     pub max_growth: f32,
     /// The offset may shrink the tool by at most this many tool units.
     pub max_shrink: f32,
+    /// F's longest side in the model frame the samples are labelled in
+    /// ([`NORMALIZED_LONGEST_SIDE`] by default; smaller for models of large breaks, whose
+    /// missing part reaches far past F's box). A model must be restored in the frame it was
+    /// trained in: the model file records it (`model::file::normalisation_name`).
+    pub frame_side: f32,
 }
 
 impl FractureConfig {
@@ -203,6 +209,7 @@ impl FractureConfig {
         cubic_shift: 0.8,
         max_growth: 1.5,
         max_shrink: 0.8,
+        frame_side: NORMALIZED_LONGEST_SIDE,
     };
 
     /// Dataset 2 of the paper: 45–55 % of the volume removed.
@@ -242,6 +249,12 @@ impl FractureConfig {
         }
         if self.max_attempts == 0 {
             return bad("max_attempts must be at least 1".into());
+        }
+        if !(self.frame_side > 0.0 && self.frame_side <= NORMALIZED_LONGEST_SIDE) {
+            return bad(format!(
+                "frame_side must be in (0, {NORMALIZED_LONGEST_SIDE}], got {}",
+                self.frame_side
+            ));
         }
         // The fraction is resolved to 1/volume_points; fewer points cannot hit a 5 % target well.
         if self.volume_points < 1000 {
@@ -1286,11 +1299,12 @@ impl<'a> PreparedSolid<'a> {
                 });
             }
         }
-        let model_from_fracture = Similarity::normalizing_mesh(&meshes.fractured, UpAxis::Y)
-            .ok_or(FractureError::EmptyPartMesh {
-                part: "fractured",
-                resolution: config.resolution,
-            })?;
+        let model_from_fracture =
+            Similarity::normalizing_mesh_to(&meshes.fractured, UpAxis::Y, config.frame_side)
+                .ok_or(FractureError::EmptyPartMesh {
+                    part: "fractured",
+                    resolution: config.resolution,
+                })?;
         let samples = generate_samples(
             complete,
             &fracture.tool,

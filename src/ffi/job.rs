@@ -122,7 +122,7 @@ impl shapemend_job {
             Arc::clone(&model.decoder),
             RestoreOptions {
                 threads: 0,
-                ..options.for_model(&model.restore_defaults)
+                ..options.for_model(&model.restore_defaults, model.frame_side)
             },
         );
         Ok(Self {

@@ -29,6 +29,8 @@ pub struct shapemend_model {
     pub(crate) decoder: Arc<ShapeDecoder>,
     /// The restore settings the file recommends, applied to each job's options.
     pub(crate) restore_defaults: RestoreDefaults,
+    /// F's longest side in the frame the model was trained in.
+    pub(crate) frame_side: f32,
     class_name: CString,
 }
 
@@ -41,6 +43,7 @@ impl shapemend_model {
         let class_name = CString::new(name).unwrap_or_default();
         Self {
             restore_defaults: file.header().restore_defaults,
+            frame_side: file.frame_side(),
             decoder: Arc::new(file.into_decoder()),
             class_name,
         }
@@ -140,14 +143,9 @@ pub(crate) mod test_support {
         static BYTES: OnceLock<Vec<u8>> = OnceLock::new();
         BYTES.get_or_init(|| {
             let (decoder, _) = trained_tiny();
-            ModelFile::new(
-                decoder.clone(),
-                "sphere",
-                "fractured-bbox-longest-side-1-y-up",
-                TrainingSummary::default(),
-            )
-            .save_to_bytes()
-            .expect("the tiny model serialises")
+            ModelFile::new(decoder.clone(), "sphere", 1.0, TrainingSummary::default())
+                .save_to_bytes()
+                .expect("the tiny model serialises")
         })
     }
 }

@@ -333,6 +333,8 @@ mod tests {
             keep_all_pieces: true,
             ttt_early_stop: false,
             infer_starts: 2,
+            // Not an option: the model's frame, set when a job is made.
+            frame_side: 1.0,
         };
         assert_eq!(unsafe { &*o }.options, want);
         // 0 switches the cut off, a negative depth leaves it to the model again.

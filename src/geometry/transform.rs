@@ -82,13 +82,23 @@ impl Similarity {
     /// origin with its longest side [`NORMALIZED_LONGEST_SIDE`]. `None` for no points or a box
     /// with no extent.
     pub fn normalizing(points: impl IntoIterator<Item = Vec3>, up: UpAxis) -> Option<Self> {
+        Self::normalizing_to(points, up, NORMALIZED_LONGEST_SIDE)
+    }
+
+    /// As [`Similarity::normalizing`], with the box's longest side `side_target` instead (a model
+    /// trained for large breaks keeps F smaller, so the missing part fits the model domain).
+    pub fn normalizing_to(
+        points: impl IntoIterator<Item = Vec3>,
+        up: UpAxis,
+        side_target: f32,
+    ) -> Option<Self> {
         let rotation = up.rotation_to_y_up();
         let bbox = Aabb::from_points(points.into_iter().map(|p| rotation * p));
         let side = bbox.longest_side();
         if bbox.is_empty() || !(side > 0.0 && side.is_finite()) {
             return None;
         }
-        let scale = NORMALIZED_LONGEST_SIDE / side;
+        let scale = side_target / side;
         Some(Self {
             rotation,
             scale,
@@ -98,8 +108,14 @@ impl Similarity {
 
     /// The normalising transform of a mesh (see [`Similarity::normalizing`]).
     pub fn normalizing_mesh(mesh: &Mesh, up: UpAxis) -> Option<Self> {
+        Self::normalizing_mesh_to(mesh, up, NORMALIZED_LONGEST_SIDE)
+    }
+
+    /// The normalising transform of a mesh to longest side `side` (see
+    /// [`Similarity::normalizing_to`]).
+    pub fn normalizing_mesh_to(mesh: &Mesh, up: UpAxis, side: f32) -> Option<Self> {
         let used = mesh.triangles.iter().flatten().map(|&i| mesh.vertex(i));
-        Self::normalizing(used, up)
+        Self::normalizing_to(used, up, side)
     }
 
     /// Caller coordinates → model coordinates.
@@ -173,6 +189,11 @@ mod tests {
             assert!((t.length_to_caller(t.length_to_model(2.5)) - 2.5).abs() < 1e-5);
         }
         assert!(Similarity::normalizing([Vec3::ONE, Vec3::ONE], UpAxis::Y).is_none());
+        let pts = [Vec3::ZERO, Vec3::new(3.0, 1.0, 2.0)];
+        let half = Similarity::normalizing_to(pts, UpAxis::Y, 0.4).unwrap();
+        let bbox = Aabb::from_points(pts.iter().map(|&p| half.to_model(p)));
+        assert!((bbox.longest_side() - 0.4).abs() < 1e-6);
+        assert!(bbox.center().length() < 1e-6);
         assert!(Similarity::normalizing([], UpAxis::Y).is_none());
     }
 

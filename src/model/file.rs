@@ -48,6 +48,15 @@ const MAX_NAME_BYTES: u16 = 256;
 /// Largest accepted tensor rank.
 const MAX_RANK: u8 = 4;
 
+/// The normalisation of [`ModelHeader::normalisation`] for F's longest side `frame_side` in the
+/// model frame (1 for every shipped small-break model): F's box, Y up, longest side
+/// `frame_side` (`Similarity::normalizing_to`).
+pub fn normalisation_name(frame_side: f32) -> String {
+    format!("{NORMALISATION_PREFIX}{frame_side}-y-up")
+}
+
+const NORMALISATION_PREFIX: &str = "fractured-bbox-longest-side-";
+
 /// Why a model file could not be written or read.
 #[derive(Debug, Error)]
 pub enum ModelFileError {
@@ -165,6 +174,34 @@ pub struct ModelHeader {
     pub restore_defaults: RestoreDefaults,
 }
 
+impl ModelHeader {
+    /// F's longest side in the model frame, read from [`ModelHeader::normalisation`]; an error
+    /// names a normalisation this code does not know (a restore in another frame would be
+    /// silent garbage).
+    pub fn frame_side(&self) -> Result<f32, ModelFileError> {
+        let unknown = || {
+            ModelFileError::Incompatible(format!(
+                "unknown normalisation {:?} (expected {NORMALISATION_PREFIX}<side>-y-up)",
+                self.normalisation
+            ))
+        };
+        let rest = self
+            .normalisation
+            .strip_prefix(NORMALISATION_PREFIX)
+            .ok_or_else(unknown)?;
+        let side: f32 = rest
+            .strip_suffix("-y-up")
+            .unwrap_or(rest)
+            .parse()
+            .map_err(|_| unknown())?;
+        if side > 0.0 && side <= 1.0 {
+            Ok(side)
+        } else {
+            Err(unknown())
+        }
+    }
+}
+
 /// A trained model as stored: header and networks. Immutable once built, and `Send + Sync`, so
 /// one loaded model can serve many restores at once (test-time training works on a private copy
 /// of [`ModelFile::decoder`]).
@@ -172,28 +209,45 @@ pub struct ModelHeader {
 pub struct ModelFile {
     header: ModelHeader,
     decoder: ShapeDecoder,
+    /// [`ModelHeader::frame_side`], checked when the file was made or read.
+    frame_side: f32,
 }
 
 impl ModelFile {
-    /// Wraps trained networks with their description; the version, architecture, parameter count
-    /// and tool version are filled in here.
+    /// Wraps trained networks with their description; the version, architecture, parameter
+    /// count, tool version and the normalisation of F-side `frame_side` (in (0, 1]) are filled
+    /// in here.
     pub fn new(
         decoder: ShapeDecoder,
         class_name: impl Into<String>,
-        normalisation: impl Into<String>,
+        frame_side: f32,
         training: TrainingSummary,
     ) -> Self {
         let header = ModelHeader {
             format_version: FORMAT_VERSION,
             architecture: decoder.config(),
             class_name: class_name.into(),
-            normalisation: normalisation.into(),
+            normalisation: normalisation_name(frame_side),
             training,
             parameter_count: decoder.parameter_count(),
             tool_version: concat!("shapemend ", env!("CARGO_PKG_VERSION")).to_string(),
             restore_defaults: RestoreDefaults::default(),
         };
-        Self { header, decoder }
+        debug_assert!(
+            frame_side > 0.0 && frame_side <= 1.0,
+            "frame side {frame_side}"
+        );
+        Self {
+            header,
+            decoder,
+            frame_side,
+        }
+    }
+
+    /// F's longest side in the model frame the networks were trained in: restores must use it
+    /// (`RestoreOptions::for_model`).
+    pub fn frame_side(&self) -> f32 {
+        self.frame_side
     }
 
     /// The same model recommending `defaults` to restores; fails (naming the value) when a
@@ -260,7 +314,12 @@ impl ModelFile {
                     DecoderError::NonFiniteWeight(_) => ModelFileError::Format(e.to_string()),
                     other => ModelFileError::Incompatible(other.to_string()),
                 })?;
-        Ok(Self { header, decoder })
+        let frame_side = header.frame_side()?;
+        Ok(Self {
+            header,
+            decoder,
+            frame_side,
+        })
     }
 
     /// Reads a model file from `path`, placing the weights on `device`.
@@ -456,6 +515,7 @@ fn parse(bytes: &[u8]) -> Result<(ModelHeader, Vec<NamedTensor>), ModelFileError
         .check()
         .map_err(ModelFileError::Format)?;
     check_architecture_size(&header.architecture)?;
+    header.frame_side()?;
     header
         .architecture
         .validate()
@@ -511,7 +571,7 @@ mod tests {
         ModelFile::new(
             decoder,
             "mug",
-            "fractured-bbox-longest-side-1",
+            1.0,
             TrainingSummary {
                 epochs: 3,
                 seconds: 1.5,
@@ -674,6 +734,27 @@ mod tests {
             rewrite(&version),
             Err(ModelFileError::Incompatible(_))
         ));
+        // A frame this code does not know would restore in the wrong frame: refused. The
+        // shipped files' name and the one without the axis both read as side 1.
+        for name in [
+            "fractured-bbox-longest-side-2-y-up",
+            "complete-bbox",
+            "x-y-up",
+        ] {
+            let other = |h: &mut ModelHeader| h.normalisation = name.into();
+            assert!(
+                matches!(rewrite(&other), Err(ModelFileError::Incompatible(_))),
+                "{name}"
+            );
+        }
+        for (name, side) in [
+            ("fractured-bbox-longest-side-1-y-up", 1.0),
+            ("fractured-bbox-longest-side-1", 1.0),
+            ("fractured-bbox-longest-side-0.4-y-up", 0.4),
+        ] {
+            let named = |h: &mut ModelHeader| h.normalisation = name.into();
+            assert_eq!(rewrite(&named).unwrap().frame_side(), side, "{name}");
+        }
         // An unusable recommendation is damage, not another architecture (JSON has no NaN).
         for depth in [-0.05, 0.0] {
             let bad = |h: &mut ModelHeader| h.restore_defaults.join_skin_depth = Some(depth);

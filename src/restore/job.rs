@@ -261,8 +261,9 @@ impl<'m> RestoreJob<'m> {
         if mesh.is_empty() {
             return Err(JobError::InvalidInput("the fractured mesh is empty".into()));
         }
-        let frame = Similarity::normalizing_mesh(mesh, self.options.up_axis)
-            .ok_or_else(|| JobError::InvalidInput("the fractured mesh has no extent".into()))?;
+        let frame =
+            Similarity::normalizing_mesh_to(mesh, self.options.up_axis, self.options.frame_side)
+                .ok_or_else(|| JobError::InvalidInput("the fractured mesh has no extent".into()))?;
         let model_mesh = frame.mesh_to_model(mesh);
         let uniform_count =
             ((self.options.sample_count as f64 * UNIFORM_SAMPLE_SHARE).round() as usize).max(1);
@@ -333,9 +334,13 @@ impl<'m> RestoreJob<'m> {
             .zip(&fractured)
             .filter(|(_, inside)| **inside)
             .map(|(p, _)| *p);
-        let frame = Similarity::normalizing(inside, self.options.up_axis).ok_or_else(|| {
-            JobError::InvalidInput("the inside points have no extent (or there are none)".into())
-        })?;
+        let frame =
+            Similarity::normalizing_to(inside, self.options.up_axis, self.options.frame_side)
+                .ok_or_else(|| {
+                    JobError::InvalidInput(
+                        "the inside points have no extent (or there are none)".into(),
+                    )
+                })?;
         let observed = ObservedSamples {
             points: points
                 .iter()
@@ -798,6 +803,31 @@ mod tests {
         assert_eq!(model.named_tensors(), before);
         let timings = job.timings();
         assert!(timings.infer > Duration::ZERO && timings.extract > Duration::ZERO);
+    }
+
+    /// A model trained in a smaller frame (large breaks) sees F at that size: the job's frame
+    /// scales with the frame side, and F's samples stay centred in the model domain.
+    #[test]
+    fn the_frame_side_sets_the_size_of_f_in_the_model_frame() {
+        let (model, _) = trained_tiny();
+        let input = caller_broken_sphere();
+        let frame_of = |side: f32| {
+            let mut job = RestoreJob::new(
+                model,
+                RestoreOptions {
+                    frame_side: side,
+                    ..quick_options()
+                },
+            );
+            job.set_fractured_mesh(&input).unwrap();
+            match &job.state {
+                State::HasInput(input) => input.frame,
+                _ => unreachable!("the input was just set"),
+            }
+        };
+        let (one, half) = (frame_of(1.0), frame_of(0.5));
+        assert!((half.scale - 0.5 * one.scale).abs() < 1e-6 * one.scale);
+        assert!((half.translation - 0.5 * one.translation).length() < 1e-5);
     }
 
     #[test]

@@ -8,6 +8,7 @@ use super::fit::FitConfig;
 use super::join::{JoinConfig, SkinDepth};
 use super::ttt::TttConfig;
 use crate::geometry::UpAxis;
+use crate::geometry::transform::NORMALIZED_LONGEST_SIDE;
 use crate::model::file::RestoreDefaults;
 use crate::model::fused::Kernel;
 
@@ -86,6 +87,9 @@ pub struct RestoreOptions {
     /// single start. [`INFER_STARTS_FROM_MODEL`] (0, the default) takes the model file's
     /// recommendation (one start without one), filled in by [`Self::for_model`].
     pub infer_starts: usize,
+    /// F's longest side in the model frame: the frame the model was trained in
+    /// (`ModelHeader::frame_side`, 1 for the shipped models), filled in by [`Self::for_model`].
+    pub frame_side: f32,
 }
 
 /// Latent-fit iterations of the interactive settings (reference 1600).
@@ -151,6 +155,7 @@ impl RestoreOptions {
             keep_all_pieces: false,
             ttt_early_stop: true,
             infer_starts: fit.starts,
+            frame_side: NORMALIZED_LONGEST_SIDE,
         }
     }
 }
@@ -235,13 +240,21 @@ impl RestoreOptions {
                 "join skin depth must be finite and positive, not {depth}"
             )));
         }
+        if !(self.frame_side > 0.0 && self.frame_side <= NORMALIZED_LONGEST_SIDE) {
+            return Err(InvalidOptions(format!(
+                "frame side must be in (0, {NORMALIZED_LONGEST_SIDE}], not {}",
+                self.frame_side
+            )));
+        }
         Ok(())
     }
 
-    /// These options with the model's recommendations filled in where they are left to the
-    /// model ([`SkinDepth::Model`], [`INFER_STARTS_FROM_MODEL`]); what the caller chose stays.
-    pub fn for_model(&self, recommended: &RestoreDefaults) -> Self {
+    /// These options for a model trained in the frame of F-side `frame_side`, with its
+    /// recommendations filled in where they are left to the model ([`SkinDepth::Model`],
+    /// [`INFER_STARTS_FROM_MODEL`]); what the caller chose stays.
+    pub fn for_model(&self, recommended: &RestoreDefaults, frame_side: f32) -> Self {
         let mut options = self.clone();
+        options.frame_side = frame_side;
         options.join.skin_depth = options.join.skin_depth.resolve(recommended.join_skin_depth);
         if options.infer_starts == INFER_STARTS_FROM_MODEL {
             options.infer_starts = recommended.infer_starts.unwrap_or(1);
@@ -261,6 +274,18 @@ mod tests {
         let bad = [
             RestoreOptions {
                 infer_iterations: 0,
+                ..Default::default()
+            },
+            RestoreOptions {
+                frame_side: 0.0,
+                ..Default::default()
+            },
+            RestoreOptions {
+                frame_side: 1.5,
+                ..Default::default()
+            },
+            RestoreOptions {
+                frame_side: f32::NAN,
                 ..Default::default()
             },
             RestoreOptions {
@@ -323,10 +348,13 @@ mod tests {
             infer_starts: Some(4),
             ..RestoreDefaults::default()
         };
-        assert_eq!(RestoreOptions::default().for_model(&four).infer_starts, 4);
+        assert_eq!(
+            RestoreOptions::default().for_model(&four, 1.0).infer_starts,
+            4
+        );
         assert_eq!(
             RestoreOptions::default()
-                .for_model(&RestoreDefaults::default())
+                .for_model(&RestoreDefaults::default(), 1.0)
                 .infer_starts,
             1
         );
@@ -334,8 +362,13 @@ mod tests {
             infer_starts: 2,
             ..Default::default()
         };
-        assert_eq!(two.for_model(&four).infer_starts, 2);
-        assert_eq!(RestoreOptions::reference().for_model(&four).infer_starts, 1);
+        assert_eq!(two.for_model(&four, 1.0).infer_starts, 2);
+        assert_eq!(
+            RestoreOptions::reference()
+                .for_model(&four, 1.0)
+                .infer_starts,
+            1
+        );
         let with = |skin_depth| RestoreOptions {
             join: JoinConfig {
                 skin_depth,
@@ -343,7 +376,7 @@ mod tests {
             },
             ..Default::default()
         };
-        let resolved = |options: RestoreOptions, depth| options.for_model(&recommends(depth));
+        let resolved = |options: RestoreOptions, depth| options.for_model(&recommends(depth), 1.0);
         assert_eq!(RestoreOptions::default().join.skin_depth, SkinDepth::Model);
         assert_eq!(
             resolved(with(SkinDepth::Model), Some(0.05)).join.skin_depth,

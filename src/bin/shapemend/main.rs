@@ -212,6 +212,12 @@ enum Command {
         /// Range of the removed volume fraction.
         #[arg(long, default_value = "0.05..0.20", value_parser = parse_range)]
         removed: (f32, f32),
+        /// F's longest side in the model frame (0 < side <= 1; default 1). A model for large
+        /// breaks (e.g. --removed 0.45..0.55) needs less than 1 so that the missing part, which
+        /// can reach twice F's size past F's box, fits the model domain [-0.7, 0.7]^3; the file
+        /// records it and restores use it.
+        #[arg(long, default_value_t = 1.0)]
+        frame_side: f32,
         /// Labelled samples per training shape.
         #[arg(long, default_value_t = TrainRecipe::SHIPPED.samples)]
         samples: usize,
@@ -625,6 +631,7 @@ fn run(command: Command) -> CliResult {
             up,
             fractures_per_mesh,
             removed,
+            frame_side,
             samples,
             epochs,
             shapes_per_batch,
@@ -678,6 +685,7 @@ fn run(command: Command) -> CliResult {
                 fractures_per_mesh,
                 validation_shapes,
                 removed,
+                frame_side,
                 samples,
                 seed,
             };
@@ -1192,6 +1200,8 @@ struct TrainData {
     fractures_per_mesh: usize,
     validation_shapes: usize,
     removed: (f32, f32),
+    /// F's longest side in the model frame.
+    frame_side: f32,
     samples: usize,
     seed: u64,
 }
@@ -1200,6 +1210,7 @@ impl TrainData {
     fn fracture_config(&self) -> FractureConfig {
         FractureConfig {
             removed: self.removed.0..=self.removed.1,
+            frame_side: self.frame_side,
             ..FractureConfig::default()
         }
     }
@@ -1445,7 +1456,8 @@ fn train(
     let score_name = if no_break { "CD(C)" } else { "CD(C)+CD(R)" };
     let mut best: Option<(usize, f64)> = None;
     let mut validate = |model: &ShapeDecoder, epoch: usize| {
-        let (complete, restoration) = validation_score(model, &validation, data.seed);
+        let (complete, restoration) =
+            validation_score(model, &validation, data.seed, data.frame_side);
         let score = complete + restoration;
         if best.is_none_or(|(_, b)| score < b) {
             best = Some((epoch, score));
@@ -1476,7 +1488,7 @@ fn train(
     let file = ModelFile::new(
         outcome.decoder,
         data.class.as_str(),
-        "fractured-bbox-longest-side-1-y-up",
+        data.frame_side,
         outcome.summary,
     )
     .with_restore_defaults(recommended)?;
@@ -1568,7 +1580,7 @@ fn restore(
     options.validate()?;
     let model = ModelFile::load(model_path, device)?;
     let fractured = read_mesh(fractured_path)?;
-    let options = options.for_model(&model.header().restore_defaults);
+    let options = options.for_model(&model.header().restore_defaults, model.frame_side());
     let mut job = RestoreJob::new(model.decoder(), options);
     job.set_fractured_mesh(&fractured)?;
     let mut bar: Option<(Stage, ProgressBar)> = None;

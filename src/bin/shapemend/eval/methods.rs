@@ -52,7 +52,9 @@ impl ModelMethod {
         let options = RestoreOptions {
             up_axis: UpAxis::Y,
             clearance: 0.0,
-            ..self.options.for_model(&file.header().restore_defaults)
+            ..self
+                .options
+                .for_model(&file.header().restore_defaults, file.frame_side())
         };
         match self.kind {
             ModelKind::Baseline => without_ttt(&options),

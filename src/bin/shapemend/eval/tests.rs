@@ -40,7 +40,7 @@ fn summary(seed: u64, shapes: usize) -> TrainingSummary {
 fn save_tiny(dir: &Path, name: &str, class: &str, training: TrainingSummary) -> PathBuf {
     let (decoder, _) = trained_tiny();
     let path = dir.join(format!("{name}.smm"));
-    ModelFile::new(decoder.clone(), class, "test", training)
+    ModelFile::new(decoder.clone(), class, 1.0, training)
         .save(&path)
         .unwrap();
     path
@@ -57,7 +57,7 @@ fn save_tiny_baseline(dir: &Path, class: &str) -> PathBuf {
     )
     .unwrap();
     let path = dir.join(format!("baseline-{class}.smm"));
-    ModelFile::new(outcome.decoder, class, "test", summary(7, 4))
+    ModelFile::new(outcome.decoder, class, 1.0, summary(7, 4))
         .save(&path)
         .unwrap();
     path
