@@ -227,6 +227,17 @@ pub fn extract_dense(
     finish(config, &grid, &values, evaluations)
 }
 
+/// Whether `mesh` (extracted with `config`, model frame) comes within one grid spacing of the
+/// meshed cube's boundary: the surface was closed there by the cube, not by the field, so the
+/// shape the networks predict continues past the model domain and is cut off.
+pub fn reaches_domain_edge(mesh: &Mesh, config: &ExtractConfig) -> bool {
+    let spacing = config.grid().spacing;
+    let inner = config.half_extent - spacing;
+    mesh.positions
+        .iter()
+        .any(|v| Vec3::from(*v).abs().max_element() >= inner)
+}
+
 /// Multi-resolution extraction (MISE): the same mesh as [`extract_dense`] wherever the coarse
 /// levels found the surface, for a small fraction of the evaluations.
 ///
@@ -827,6 +838,18 @@ mod tests {
         assert!(mise.mesh.topology().is_watertight(), "{name}");
         assert!(dense.mesh.topology().is_watertight(), "{name}");
         mise
+    }
+
+    /// A sphere inside the cube stays clear of its boundary; one larger than the cube is closed
+    /// by it and reaches the edge.
+    #[test]
+    fn a_surface_closed_by_the_cube_reaches_its_edge() {
+        let inside =
+            extract_multires(&config(65), &mut evaluator(sphere_sdf), &mut |_, _| true).unwrap();
+        assert!(!reaches_domain_edge(&inside.mesh, &config(65)));
+        let large = |p: Vec3| p.length() - 0.8;
+        let cut = extract_multires(&config(65), &mut evaluator(large), &mut |_, _| true).unwrap();
+        assert!(reaches_domain_edge(&cut.mesh, &config(65)));
     }
 
     #[test]

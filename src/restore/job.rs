@@ -15,7 +15,7 @@ use thiserror::Error;
 
 use super::extract::{
     ExtractConfig, ExtractError, MAX_RESOLUTION, MIN_OFFSET_RESOLUTION, extract_multires,
-    largest_components, offset_solid_mesh,
+    largest_components, offset_solid_mesh, reaches_domain_edge,
 };
 use super::fit::{FitConfig, Latents, ObservedSamples, OptimiseError, Part, fit_latents_engine};
 use super::join::{FractureJoin, JoinConfig};
@@ -166,6 +166,8 @@ pub struct RestoreJob<'m> {
     state: State,
     cancel: Arc<AtomicBool>,
     timings: StageTimings,
+    /// Whether the last extraction's surface reached the model domain's edge.
+    reached_domain_edge: bool,
 }
 
 /// The job's model: borrowed from the caller, or shared with other owners (the C API's jobs,
@@ -206,6 +208,7 @@ impl<'m> RestoreJob<'m> {
             model,
             options,
             state: State::Empty,
+            reached_domain_edge: false,
             cancel: Arc::new(AtomicBool::new(false)),
             timings: StageTimings::default(),
         }
@@ -473,6 +476,14 @@ impl<'m> RestoreJob<'m> {
         self.ttt(progress)
     }
 
+    /// Whether the surface of the last [`RestoreJob::extract`] came within a grid cell of the
+    /// model domain's boundary: the predicted shape goes on past what the model frame holds, so
+    /// the part is cut off there (a break larger than the model was trained for; README.md,
+    /// "Large breaks"). False before any extraction.
+    pub fn reached_domain_edge(&self) -> bool {
+        self.reached_domain_edge
+    }
+
     /// The mesh of `part` in the caller's frame, from the test-time trained networks when that
     /// ran and the fitted codes on the loaded model otherwise. Needs [`RestoreJob::infer`].
     ///
@@ -485,8 +496,10 @@ impl<'m> RestoreJob<'m> {
             state,
             cancel,
             timings,
+            reached_domain_edge,
             ..
         } = self;
+        *reached_domain_edge = false;
         let State::Inferred {
             input, evaluator, ..
         } = state
@@ -566,6 +579,7 @@ impl<'m> RestoreJob<'m> {
                 return Err(JobError::Optimise(error));
             }
             let mut mesh = extracted?.mesh;
+            *reached_domain_edge = reaches_domain_edge(&mesh, &config);
             if part == Part::Restoration && !options.keep_all_pieces {
                 mesh = if let Some(join) = &join {
                     join.piece_that_continues_f(&mesh, options.seed)
@@ -791,8 +805,11 @@ mod tests {
         assert_eq!(stages.len(), infer + 20);
         assert_eq!(stages[0], (Stage::Infer, 0, infer));
         assert_eq!(stages[infer + 19], (Stage::Ttt, 19, 20));
+        assert!(!job.reached_domain_edge(), "nothing extracted yet");
         let restoration = job.extract(Part::Restoration, &mut keep_going).unwrap();
         assert_printable_near_input(&restoration, &input);
+        // The sphere lies well inside the model domain.
+        assert!(!job.reached_domain_edge());
         let bbox = input.bbox();
         let fractured = job.extract(Part::Fractured, &mut keep_going).unwrap();
         let overlap = Aabb::new(

@@ -1601,6 +1601,7 @@ fn restore(
     };
     job.run(&mut on_progress)?;
     let restoration = job.extract(Part::Restoration, &mut on_progress)?;
+    let cut_off = job.reached_domain_edge();
     write_mesh(&restoration, output, None)?;
     if let Some(path) = complete {
         let mesh = job.extract(Part::Complete, &mut on_progress)?;
@@ -1619,5 +1620,12 @@ fn restore(
         start.elapsed().as_secs_f64(),
         output.display()
     );
+    if cut_off {
+        eprintln!(
+            "warning: the predicted shape reaches the edge of the model's frame, so the \
+             restoration is cut off there: the break is larger than this model was trained for \
+             (README.md, \"Large breaks\")"
+        );
+    }
     Ok(())
 }
