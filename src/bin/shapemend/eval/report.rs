@@ -407,8 +407,6 @@ impl EvalReport {
         out.push('\n');
     }
 
-    /// Per pair of methods that ran on the same objects, on how many objects the later one's
-    /// restoration CD is lower than the earlier one's (e.g. w/ TTT against w/o).
     /// Which objects the model frame can hold: a true C that reaches past the model domain in
     /// F's frame cannot be completed by any model, so C is also summarised over the others.
     fn markdown_reach(&self, out: &mut String, dataset: EvalDataset) {
@@ -464,6 +462,8 @@ impl EvalReport {
         let _ = writeln!(out);
     }
 
+    /// Per pair of methods that ran on the same objects, on how many objects the later one's
+    /// restoration CD is lower than the earlier one's (e.g. w/ TTT against w/o).
     fn markdown_pairs(&self, out: &mut String, dataset: EvalDataset) {
         let labels = self.method_labels();
         let mut lines = Vec::new();
