@@ -250,7 +250,7 @@ impl FractureConfig {
         if self.max_attempts == 0 {
             return bad("max_attempts must be at least 1".into());
         }
-        if !(self.frame_side > 0.0 && self.frame_side <= NORMALIZED_LONGEST_SIDE) {
+        if !Similarity::is_frame_side(self.frame_side) {
             return bad(format!(
                 "frame_side must be in (0, {NORMALIZED_LONGEST_SIDE}], got {}",
                 self.frame_side

@@ -85,6 +85,12 @@ impl Similarity {
         Self::normalizing_to(points, up, NORMALIZED_LONGEST_SIDE)
     }
 
+    /// Whether `side` can be F's longest side in a model frame ([`Similarity::normalizing_to`]):
+    /// in (0, [`NORMALIZED_LONGEST_SIDE`]], so F stays inside the model domain.
+    pub fn is_frame_side(side: f32) -> bool {
+        side > 0.0 && side <= NORMALIZED_LONGEST_SIDE
+    }
+
     /// As [`Similarity::normalizing`], with the box's longest side `side_target` instead (a model
     /// trained for large breaks keeps F smaller, so the missing part fits the model domain).
     pub fn normalizing_to(

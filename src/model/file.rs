@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use super::decoder::{DecoderError, NamedTensor, ShapeDecoder, ShapeDecoderConfig};
+use crate::geometry::Similarity;
 
 /// The first eight bytes of every model file.
 pub const MAGIC: [u8; 8] = *b"SHAPEMND";
@@ -194,7 +195,7 @@ impl ModelHeader {
             .unwrap_or(rest)
             .parse()
             .map_err(|_| unknown())?;
-        if side > 0.0 && side <= 1.0 {
+        if Similarity::is_frame_side(side) {
             Ok(side)
         } else {
             Err(unknown())
@@ -234,7 +235,7 @@ impl ModelFile {
             restore_defaults: RestoreDefaults::default(),
         };
         debug_assert!(
-            frame_side > 0.0 && frame_side <= 1.0,
+            Similarity::is_frame_side(frame_side),
             "frame side {frame_side}"
         );
         Self {

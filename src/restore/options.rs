@@ -7,8 +7,8 @@ use super::extract::{ExtractConfig, MAX_RESOLUTION};
 use super::fit::FitConfig;
 use super::join::{JoinConfig, SkinDepth};
 use super::ttt::TttConfig;
-use crate::geometry::UpAxis;
 use crate::geometry::transform::NORMALIZED_LONGEST_SIDE;
+use crate::geometry::{Similarity, UpAxis};
 use crate::model::file::RestoreDefaults;
 use crate::model::fused::Kernel;
 
@@ -240,7 +240,7 @@ impl RestoreOptions {
                 "join skin depth must be finite and positive, not {depth}"
             )));
         }
-        if !(self.frame_side > 0.0 && self.frame_side <= NORMALIZED_LONGEST_SIDE) {
+        if !Similarity::is_frame_side(self.frame_side) {
             return Err(InvalidOptions(format!(
                 "frame side must be in (0, {NORMALIZED_LONGEST_SIDE}], not {}",
                 self.frame_side
