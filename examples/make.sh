@@ -11,7 +11,7 @@ bin=${SHAPEMEND:-target/release/shapemend}
 [ -x "$bin" ] || cargo build --release --bin shapemend
 seed=1
 shape_seed=$(( (2 << 32) + 11 ))
-for class in mug bottle vase table chair; do
+for class in mug bottle vase table chair cup; do
   tmp=$(mktemp -d)
   "$bin" generate --class "$class" --count 1 --seed "$shape_seed" --resolution 96 --out "$tmp"
   "$bin" fracture "$tmp/$class-0000.stl" --removed 0.05..0.20 --seed "$seed" --resolution 64 \

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Retrains the shipped models: bash models/train.sh [class ...]   (default: mug vase bottle table chair)
+# Retrains the shipped models: bash models/train.sh [class ...]   (default: mug vase bottle table chair cup)
 #   KIND=baseline bash models/train.sh ...   the DeepSDF-style baselines of `shapemend eval`
 #                                            (f alone, --no-break) as models/baseline-<class>.smm
 #   KIND=deepmend bash models/train.sh ...   the DeepMend column (preset deepmend-cpu) as
@@ -18,7 +18,7 @@ set -euo pipefail
 bin=${SHAPEMEND:-target/release/shapemend}
 [ -x "$bin" ] || cargo build --release --bin shapemend
 mkdir -p target/train
-classes=(${*:-mug vase bottle table chair})
+classes=(${*:-mug vase bottle table chair cup})
 kind=${KIND:-shipped}
 preset=${PRESET:-cpu}
 out=${OUT:-models}
@@ -33,18 +33,18 @@ resume=()
 [ -n "${RESUME:-}" ] && resume=(--resume)
 # Per-class departures from the recipe, chosen by measurement (models/README.md, "The recipe"):
 # the vase and the bottle train 4x as long (16,000 steps; 8 validation shapes every 50 epochs),
-# about 67 and 51 min on one thread; the mug, the table and the chair train 1024 shapes for 6144
-# steps (11-19 min); the table, the vase and the chair recommend the join's skin cut at depth 0.05
-# to their restores (the vase and the chair since stop 19), the vase, the bottle and the chair
+# about 67 and 51 min on one thread; the mug, the table, the chair and the cup train 1024 shapes
+# for 6144 steps (11-19 min); the table, the vase and the chair recommend the join's skin cut at depth 0.05
+# to their restores (the vase and the chair since stop 19), the vase, the bottle, the chair and the cup
 # four latent-fit starts. The baseline and DeepMend columns train with the same
 # flags (the skin cut and the starts are ours only).
 class_flags() {
   case "$1" in
     vase|bottle) echo --epochs 500 --lr-halving 125 --validate-every 50 --validation-shapes 8 ;;
-    mug|table|chair) echo --shapes 1024 --epochs 48 --lr-halving 32 --validate-every 12 --validation-shapes 8 ;;
+    mug|table|chair|cup) echo --shapes 1024 --epochs 48 --lr-halving 32 --validate-every 12 --validation-shapes 8 ;;
   esac
   case "$kind:$1" in shipped:table|shipped:vase|shipped:chair) echo --join-skin-depth 0.05 ;; esac
-  case "$kind:$1" in shipped:vase|shipped:bottle|shipped:chair) echo --infer-starts 4 ;; esac
+  case "$kind:$1" in shipped:vase|shipped:bottle|shipped:chair|shipped:cup) echo --infer-starts 4 ;; esac
   return 0
 }
 train_one() {

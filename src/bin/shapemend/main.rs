@@ -124,7 +124,7 @@ enum BenchCommand {
 enum Command {
     /// Write procedurally generated shapes of a class as DIR/<class>-NNNN.stl plus DIR/manifest.json.
     Generate {
-        /// Shape class: mug, bottle, vase, table or chair.
+        /// Shape class: mug, bottle, vase, table, chair or cup.
         #[arg(long)]
         class: ShapeClass,
         /// Number of shapes.
@@ -162,7 +162,7 @@ enum Command {
     },
     /// Generate a train/val/test split of fractured procedural shapes of one class.
     Dataset {
-        /// Shape class: mug, bottle, vase, table or chair.
+        /// Shape class: mug, bottle, vase, table, chair or cup.
         #[arg(long)]
         class: ShapeClass,
         /// Number of shapes in all splits together (70/15/15).
@@ -184,7 +184,7 @@ enum Command {
     /// Train a model for one class on freshly generated fractured shapes (procedural, or your
     /// own meshes with `--meshes`) and write a .smm file.
     Train {
-        /// Class: mug, bottle, vase, table or chair for procedural shapes; with `--meshes` any
+        /// Class: mug, bottle, vase, table, chair or cup for procedural shapes; with `--meshes` any
         /// name (the model's class name).
         #[arg(long)]
         class: String,
@@ -667,8 +667,9 @@ fn run(command: Command) -> CliResult {
             });
             if procedural.is_none() && (meshes.is_none() || shapes > 0) {
                 return Err(format!(
-                    "{class:?} is not a procedural class (mug, bottle, vase, table, chair): \
-                     train on your own meshes with --meshes DIR (and --shapes 0)"
+                    "{class:?} is not a procedural class ({}): train on your own meshes with \
+                     --meshes DIR (and --shapes 0)",
+                    ShapeClass::ALL.map(ShapeClass::name).join(", ")
                 )
                 .into());
             }

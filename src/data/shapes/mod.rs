@@ -29,6 +29,7 @@ pub mod sdf;
 
 mod bottle;
 mod chair;
+mod cup;
 mod mug;
 mod table;
 mod vase;
@@ -74,11 +75,13 @@ pub enum ShapeClass {
     Table,
     /// A chair: seat, four legs, a back and optional arms.
     Chair,
+    /// A cup without handle: a stemmed glass (bowl, stem, foot) or a tumbler.
+    Cup,
 }
 
 /// A class name that [`ShapeClass::from_name`] does not know.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("unknown shape class {given:?}; valid classes are: mug, bottle, vase, table, chair")]
+#[error("unknown shape class {given:?}; valid classes are: mug, bottle, vase, table, chair, cup")]
 pub struct UnknownShapeClass {
     /// The name that was given.
     pub given: String,
@@ -86,12 +89,13 @@ pub struct UnknownShapeClass {
 
 impl ShapeClass {
     /// Every class, in a fixed order.
-    pub const ALL: [ShapeClass; 5] = [
+    pub const ALL: [ShapeClass; 6] = [
         Self::Mug,
         Self::Bottle,
         Self::Vase,
         Self::Table,
         Self::Chair,
+        Self::Cup,
     ];
 
     /// Lower-case name, as used on the command line and in file names.
@@ -102,6 +106,7 @@ impl ShapeClass {
             Self::Vase => "vase",
             Self::Table => "table",
             Self::Chair => "chair",
+            Self::Cup => "cup",
         }
     }
 
@@ -247,6 +252,7 @@ enum Design {
     Vase(vase::VaseDesign),
     Table(table::TableDesign),
     Chair(chair::ChairDesign),
+    Cup(cup::CupDesign),
 }
 
 impl Design {
@@ -257,6 +263,7 @@ impl Design {
             ShapeClass::Vase => Self::Vase(vase::VaseDesign::sample(rng)),
             ShapeClass::Table => Self::Table(table::TableDesign::sample(rng)),
             ShapeClass::Chair => Self::Chair(chair::ChairDesign::sample(rng)),
+            ShapeClass::Cup => Self::Cup(cup::CupDesign::sample(rng)),
         }
     }
 
@@ -268,6 +275,7 @@ impl Design {
             Self::Vase(d) => ClassGeometry::Vase(d.build(unit)),
             Self::Table(d) => ClassGeometry::Table(d.build(unit)),
             Self::Chair(d) => ClassGeometry::Chair(d.build(unit)),
+            Self::Cup(d) => ClassGeometry::Cup(d.build(unit)),
         }
     }
 }
@@ -280,6 +288,7 @@ enum ClassGeometry {
     Vase(vase::Vase),
     Table(table::Table),
     Chair(chair::Chair),
+    Cup(cup::Cup),
 }
 
 /// What every class's built solid provides, in its raw frame.
@@ -303,6 +312,7 @@ impl ClassGeometry {
             Self::Vase(s) => s,
             Self::Table(s) => s,
             Self::Chair(s) => s,
+            Self::Cup(s) => s,
         }
     }
 
@@ -315,6 +325,7 @@ impl ClassGeometry {
             Self::Vase(s) => s.signed_distance(p),
             Self::Table(s) => s.signed_distance(p),
             Self::Chair(s) => s.signed_distance(p),
+            Self::Cup(s) => s.signed_distance(p),
         }
     }
 
