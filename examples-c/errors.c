@@ -431,6 +431,11 @@ static void job_errors(const char *model_path) {
     EXPECT(shapemend_job_timings(job, NULL), SHAPEMEND_ERR_NULL_ARGUMENT);
     EXPECT(shapemend_job_timings(job, &timings), SHAPEMEND_OK);
     CHECK(timings.infer_seconds > 0.0);
+    int32_t reached = -1;
+    EXPECT(shapemend_job_reached_frame_edge(NULL, &reached), SHAPEMEND_ERR_NULL_ARGUMENT);
+    EXPECT(shapemend_job_reached_frame_edge(job, NULL), SHAPEMEND_ERR_NULL_ARGUMENT);
+    EXPECT(shapemend_job_reached_frame_edge(job, &reached), SHAPEMEND_OK);
+    CHECK(reached == 0 || reached == 1);
     EXPECT(shapemend_job_infer(NULL, NULL, NULL), SHAPEMEND_ERR_NULL_ARGUMENT);
     EXPECT(shapemend_job_ttt(NULL, NULL, NULL), SHAPEMEND_ERR_NULL_ARGUMENT);
     EXPECT(shapemend_job_run(NULL, NULL, NULL), SHAPEMEND_ERR_NULL_ARGUMENT);

@@ -281,6 +281,11 @@ int main(int argc, char **argv) {
         printf("timings: sampling %.2f s, infer %.2f s, ttt %.2f s, extract %.2f s\n", timings.sampling_seconds,
                timings.infer_seconds, timings.ttt_seconds, timings.extract_seconds);
     }
+    int32_t reached = 0;
+    if (shapemend_job_reached_frame_edge(job, &reached) == SHAPEMEND_OK && reached) {
+        fprintf(stderr, "warning: the predicted shape reaches the edge of the model's frame: the break is larger "
+                        "than the model was trained for (try a large-break model)\n");
+    }
     exit_code = 0;
 
 done:

@@ -193,7 +193,7 @@
 /*
  ABI minor version: grows when functions, keys or codes are added.
  */
-#define SHAPEMEND_ABI_VERSION_MINOR 3
+#define SHAPEMEND_ABI_VERSION_MINOR 4
 
 /*
  `(major << 16) | minor` of the header the host compiled against.
@@ -400,6 +400,13 @@ shapemend_status shapemend_job_extract_mesh(struct shapemend_job *job, uint32_t 
  The seconds each stage took in its latest call (extension of docs/C_API.md).
  */
 shapemend_status shapemend_job_timings(const struct shapemend_job *job, struct shapemend_timings *out);
+
+/*
+ `*out` = 1 when the latest extraction's surface reached the edge of the model's frame (the
+ part is cut off there: a break larger than the model was trained for; restore again with a
+ large-break model), else 0 (extension of docs/C_API.md).
+ */
+shapemend_status shapemend_job_reached_frame_edge(const struct shapemend_job *job, int32_t *out);
 
 /*
  Frees a job and waits for its worker threads to stop; no call on it may be in flight.

@@ -456,3 +456,90 @@ fn real_cups_and_mugs_train_a_model_from_a_manifest() {
     assert!(table.contains("1 mesh objects (Mug/m504.obj)"), "{table}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A Dataset-2 bottle whose top half is gone: the shipped bottle's prediction reaches the edge
+/// of its frame, so `eval` and `restore` restore it again with the shipped large-break bottle
+/// (quick settings: the edge is reached all the same). A large-break file that is not a model
+/// fails before any restore.
+#[test]
+fn a_break_past_the_model_frame_is_restored_again_with_the_large_break_model() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = scratch("large-break");
+    let quick = ["--iterations", "60", "--starts", "1", "--resolution", "65"];
+    let models = root.join("models/{class}.smm");
+    let large = root.join("models/{class}-large.smm");
+    let meshes = dir.join("meshes");
+    shapemend(
+        &[
+            "eval",
+            "--classes",
+            "bottle",
+            "--datasets",
+            "2",
+            "--objects",
+            "1",
+            "--ttt-iterations",
+            "0",
+            "--model",
+            s(&models),
+            "--large-break-model",
+            s(&large),
+            "--save-meshes",
+            s(&meshes),
+            "--out",
+            s(&dir.join("eval")),
+        ]
+        .into_iter()
+        .chain(quick)
+        .collect::<Vec<_>>(),
+    );
+    let csv = std::fs::read_to_string(dir.join("eval/eval.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let ours: Vec<&str> = csv
+        .lines()
+        .find(|l| l.contains(",ours w/o TTT,"))
+        .unwrap()
+        .split(',')
+        .collect();
+    assert_eq!(ours[column("status")], "ok", "{csv}");
+    assert_eq!(ours[column("reached_frame_edge")], "true", "{csv}");
+    assert_eq!(ours[column("large_break_model")], "true", "{csv}");
+    let markdown = std::fs::read_to_string(dir.join("eval/eval.md")).unwrap();
+    assert!(
+        markdown.contains("restored again with the large-break model: 1"),
+        "{markdown}"
+    );
+
+    let fractured = meshes.join("dataset2-bottle-00/fractured.stl");
+    let bottle = root.join("models/bottle.smm");
+    let output = dir.join("restoration.stl");
+    let restore = |large_break: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_shapemend"))
+            .args(["restore", "--model", s(&bottle), s(&fractured), "--no-ttt"])
+            .args(["--large-break-model", s(large_break), "-o", s(&output)])
+            .args(quick)
+            .output()
+            .unwrap()
+    };
+    let out = restore(&root.join("models/bottle-large.smm"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("restoring again with the large-break model"),
+        "{stderr}"
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("bottle-large.smm"));
+    assert!(output.is_file());
+
+    std::fs::remove_file(&output).unwrap();
+    let not_a_model = dir.join("not-a-model.smm");
+    std::fs::write(&not_a_model, b"no model here").unwrap();
+    let out = restore(&not_a_model);
+    assert!(!out.status.success());
+    assert!(
+        !output.exists(),
+        "nothing is written when the second model is unusable"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

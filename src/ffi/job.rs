@@ -401,6 +401,27 @@ pub unsafe extern "C" fn shapemend_job_timings(
     })
 }
 
+/// `*out` = 1 when the latest extraction's surface reached the edge of the model's frame (the
+/// part is cut off there: a break larger than the model was trained for; restore again with a
+/// large-break model), else 0 (extension of docs/C_API.md).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn shapemend_job_reached_frame_edge(
+    job: *const shapemend_job,
+    out: *mut i32,
+) -> shapemend_status {
+    guard(|| {
+        // SAFETY: per the function's contract.
+        let job = unsafe { job_ref(job) }?;
+        check_out(out, "out")?;
+        let reached = job.with_engine(&mut HostCallback::none(), |engine, _| {
+            Ok(engine.reached_domain_edge())
+        })?;
+        // SAFETY: checked non-NULL above.
+        unsafe { write_out(out, i32::from(reached)) };
+        Ok(())
+    })
+}
+
 /// Frees a job and waits for its worker threads to stop; no call on it may be in flight.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_job_free(job: *mut shapemend_job) {
@@ -705,6 +726,13 @@ mod tests {
             unsafe { shapemend_job_timings(job, null_mut()) },
             SHAPEMEND_ERR_NULL_ARGUMENT
         );
+        // Nothing extracted yet: no edge reached.
+        let mut reached = -1;
+        assert_eq!(
+            unsafe { shapemend_job_reached_frame_edge(job, &mut reached) },
+            SHAPEMEND_OK
+        );
+        assert_eq!(reached, 0);
         unsafe {
             shapemend_job_free(job);
             shapemend_options_free(options);
@@ -811,6 +839,8 @@ mod tests {
             unsafe { shapemend_job_extract_mesh(null_mut(), 0, None, null_mut(), &mut null_mut()) },
             unsafe { shapemend_job_extract_mesh(job, 0, None, null_mut(), null_mut()) },
             unsafe { shapemend_job_timings(null(), &mut shapemend_timings::default()) },
+            unsafe { shapemend_job_reached_frame_edge(null(), &mut 0) },
+            unsafe { shapemend_job_reached_frame_edge(job, null_mut()) },
         ] {
             assert_eq!(status, SHAPEMEND_ERR_NULL_ARGUMENT);
         }

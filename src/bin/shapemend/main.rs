@@ -369,6 +369,11 @@ enum Command {
         /// samples stops falling.
         #[arg(long)]
         no_ttt_stop: bool,
+        /// A model trained for large breaks in a larger frame (models/bottle-large.smm): when
+        /// the restore with --model predicts a shape that reaches the edge of its frame, restore
+        /// again with this one and write its parts instead.
+        #[arg(long)]
+        large_break_model: Option<PathBuf>,
     },
     /// Evaluate restoration methods on procedural test shapes (never trained on): Markdown
     /// tables, a CSV row per object and method, and cumulative error curves (PNG).
@@ -433,6 +438,11 @@ enum Command {
         /// fits and test-time trained networks (methods "ours …, skin D").
         #[arg(long)]
         compare_join_skin_depth: Option<f32>,
+        /// A large-break model per class for ours (`{class}` is replaced by the class name;
+        /// classes without the file have none): an object whose restoration reaches the edge of
+        /// the model's frame is restored again with it, as `restore --large-break-model` does.
+        #[arg(long)]
+        large_break_model: Option<String>,
         /// Also write every object's meshes (F, the truth, each method's C and R) and pictures
         /// (each method's R on F, and the true R) under this directory, one folder per object.
         #[arg(long)]
@@ -751,6 +761,7 @@ fn run(command: Command) -> CliResult {
             join_sliver,
             join_skin_depth,
             no_ttt_stop,
+            large_break_model,
         } => {
             let defaults = if reference {
                 RestoreOptions::reference()
@@ -785,6 +796,7 @@ fn run(command: Command) -> CliResult {
             };
             restore(
                 &model,
+                large_break_model.as_deref(),
                 &fractured,
                 &output,
                 complete.as_deref(),
@@ -811,6 +823,7 @@ fn run(command: Command) -> CliResult {
             join_margin,
             join_skin_depth,
             compare_join_skin_depth,
+            large_break_model,
             save_meshes,
             out,
         } => {
@@ -890,6 +903,21 @@ fn run(command: Command) -> CliResult {
                     Some(&model),
                     &variant,
                 ));
+            }
+            if let Some(pattern) = &large_break_model {
+                methods = methods
+                    .into_iter()
+                    .map(|method| {
+                        let ours = [EvalMethod::OURS_WITHOUT_TTT, EvalMethod::OURS_WITH_TTT]
+                            .iter()
+                            .any(|label| method.label.starts_with(label));
+                        if ours {
+                            method.with_large_break_model(pattern)
+                        } else {
+                            method
+                        }
+                    })
+                    .collect();
             }
             eval(&config, &mut methods, &out)
         }
@@ -1569,8 +1597,45 @@ fn bench_restores(
     )?)
 }
 
+/// The parts of one restore and what it reported.
+struct RestoreRun {
+    restoration: Mesh,
+    complete: Option<Mesh>,
+    reached_domain_edge: bool,
+    timings: shapemend::restore::job::StageTimings,
+}
+
+/// Restores `fractured` with `model`: the restoration, and the complete shape when `complete`
+/// asks for it.
+fn restore_once(
+    model: &ModelFile,
+    fractured: &Mesh,
+    options: &RestoreOptions,
+    complete: bool,
+    on_progress: &mut dyn FnMut(&Progress) -> bool,
+) -> Result<RestoreRun, Box<dyn std::error::Error>> {
+    let options = options.for_model(&model.header().restore_defaults, model.frame_side());
+    let mut job = RestoreJob::new(model.decoder(), options);
+    job.set_fractured_mesh(fractured)?;
+    job.run(on_progress)?;
+    let restoration = job.extract(Part::Restoration, on_progress)?;
+    let reached_domain_edge = job.reached_domain_edge();
+    let complete = if complete {
+        Some(job.extract(Part::Complete, on_progress)?)
+    } else {
+        None
+    };
+    Ok(RestoreRun {
+        restoration,
+        complete,
+        reached_domain_edge,
+        timings: *job.timings(),
+    })
+}
+
 fn restore(
     model_path: &Path,
+    large_break_model: Option<&Path>,
     fractured_path: &Path,
     output: &Path,
     complete: Option<&Path>,
@@ -1580,10 +1645,11 @@ fn restore(
     let start = Instant::now();
     options.validate()?;
     let model = ModelFile::load(model_path, device)?;
+    // Loaded before the first restore, so a wrong file fails at once, not minutes later.
+    let large_break_model = large_break_model
+        .map(|path| ModelFile::load(path, device).map(|model| (path, model)))
+        .transpose()?;
     let fractured = read_mesh(fractured_path)?;
-    let options = options.for_model(&model.header().restore_defaults, model.frame_side());
-    let mut job = RestoreJob::new(model.decoder(), options);
-    job.set_fractured_mesh(&fractured)?;
     let mut bar: Option<(Stage, ProgressBar)> = None;
     let mut on_progress = |p: &Progress| {
         if bar.as_ref().is_none_or(|(stage, _)| *stage != p.stage) {
@@ -1600,32 +1666,67 @@ fn restore(
         }
         true
     };
-    job.run(&mut on_progress)?;
-    let restoration = job.extract(Part::Restoration, &mut on_progress)?;
-    let cut_off = job.reached_domain_edge();
-    write_mesh(&restoration, output, None)?;
-    if let Some(path) = complete {
-        let mesh = job.extract(Part::Complete, &mut on_progress)?;
-        write_mesh(&mesh, path, None)?;
+    let mut run = restore_once(
+        &model,
+        &fractured,
+        &options,
+        complete.is_some(),
+        &mut on_progress,
+    )?;
+    let mut used = model_path;
+    if let (true, Some((path, large))) = (run.reached_domain_edge, &large_break_model) {
+        eprintln!(
+            "the predicted shape reaches the edge of the model's frame: restoring again with the \
+             large-break model {}",
+            path.display()
+        );
+        match restore_once(
+            large,
+            &fractured,
+            &options,
+            complete.is_some(),
+            &mut on_progress,
+        ) {
+            Ok(again) => {
+                run = again;
+                used = path;
+            }
+            Err(error) => eprintln!(
+                "warning: the restore with the large-break model failed ({error}); writing the \
+                 first restoration"
+            ),
+        }
     }
+    write_mesh(&run.restoration, output, None)?;
+    if let (Some(path), Some(mesh)) = (complete, &run.complete) {
+        write_mesh(mesh, path, None)?;
+    }
+    drop(on_progress);
     if let Some((_, b)) = bar.take() {
         b.finish();
     }
-    let t = job.timings();
+    let t = run.timings;
     println!(
-        "sampling {:.1} s, infer {:.1} s, ttt {:.1} s, extract {:.1} s, total {:.1} s; wrote {}",
+        "sampling {:.1} s, infer {:.1} s, ttt {:.1} s, extract {:.1} s ({}), total {:.1} s; \
+         wrote {}",
         t.sampling.as_secs_f64(),
         t.infer.as_secs_f64(),
         t.ttt.as_secs_f64(),
         t.extract.as_secs_f64(),
+        used.display(),
         start.elapsed().as_secs_f64(),
         output.display()
     );
-    if cut_off {
+    if run.reached_domain_edge {
         eprintln!(
             "warning: the predicted shape reaches the edge of the model's frame, so the \
              restoration is cut off there: the break is larger than this model was trained for \
-             (README.md, \"Large breaks\")"
+             (README.md, \"Large breaks\"{})",
+            if used == model_path {
+                "; a model trained for large breaks may restore it: --large-break-model"
+            } else {
+                ""
+            }
         );
     }
     Ok(())

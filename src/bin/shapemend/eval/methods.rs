@@ -8,7 +8,7 @@ use std::time::Instant;
 use burn::tensor::Device;
 
 use super::baseline::baseline_restoration;
-use super::{EvalError, Prediction, Restorer, without_ttt};
+use super::{EvalError, FrameEdge, Prediction, Restorer, without_ttt};
 use shapemend::data::shapes::ShapeClass;
 use shapemend::geometry::{Mesh, UpAxis};
 use shapemend::model::decoder::Part;
@@ -39,12 +39,24 @@ pub struct ModelMethod {
     /// Restore settings. The evaluation overrides the up axis (test shapes are Y-up) and the
     /// clearance (0: the extracted surface is what is scored).
     pub options: RestoreOptions,
+    /// A model file per class, trained for large breaks in a larger frame, that restores the
+    /// object again when the method's restoration reaches the edge of its model's frame (as
+    /// `restore --large-break-model` does); [`CLASS_PLACEHOLDER`] is replaced by the class
+    /// name, and a class without such a file has no second restore.
+    pub large_break_model: Option<String>,
 }
 
 impl ModelMethod {
     /// The model file of `class`.
     pub fn path_for(&self, class: ShapeClass) -> PathBuf {
         PathBuf::from(self.model.replace(CLASS_PLACEHOLDER, class.name()))
+    }
+
+    /// The large-break model file of `class`, where one is given and exists.
+    fn large_break_path_for(&self, class: ShapeClass) -> Option<PathBuf> {
+        let pattern = self.large_break_model.as_deref()?;
+        let path = PathBuf::from(pattern.replace(CLASS_PLACEHOLDER, class.name()));
+        path.exists().then_some(path)
     }
 
     /// The options a restore with `file` runs with (its recommendations filled in).
@@ -170,6 +182,17 @@ impl EvalMethod {
         methods
     }
 
+    /// The same method with a large-break model per class (see
+    /// [`ModelMethod::large_break_model`]); methods without a break network are unchanged.
+    pub fn with_large_break_model(mut self, pattern: &str) -> Self {
+        if let MethodSource::Model(spec) = &mut self.source
+            && spec.kind == ModelKind::Networks
+        {
+            spec.large_break_model = Some(pattern.to_string());
+        }
+        self
+    }
+
     /// A method whose predictions come from `restorer`.
     #[cfg_attr(not(test), allow(dead_code))]
     pub fn custom(label: impl Into<String>, restorer: Box<dyn Restorer>) -> Self {
@@ -190,6 +213,7 @@ impl EvalMethod {
                 kind,
                 model: model.to_string(),
                 options: options.clone(),
+                large_break_model: None,
             }),
             None => MethodSource::Absent("no model file given".into()),
         };
@@ -238,6 +262,9 @@ struct Group {
     kind: ModelKind,
     /// Options of the job; `ttt_iterations` is the trained members' (0 without one).
     options: RestoreOptions,
+    /// The large-break model and the options of its job, for the members whose restoration
+    /// reaches the edge of the model's frame.
+    large_break: Option<(usize, RestoreOptions)>,
     /// Untrained members and the join each extracts its restoration with.
     without_ttt: Vec<(usize, JoinConfig)>,
     /// Test-time trained members and their joins.
@@ -268,6 +295,18 @@ pub(super) fn prepare(
         descriptions: Vec::with_capacity(methods.len()),
     };
     let mut loaded: HashMap<PathBuf, Result<usize, String>> = HashMap::new();
+    let mut load = |models: &mut Vec<ModelFile>, path: &PathBuf| {
+        loaded
+            .entry(path.clone())
+            .or_insert_with(|| match ModelFile::load(path, &device) {
+                Ok(file) => {
+                    models.push(file);
+                    Ok(models.len() - 1)
+                }
+                Err(error) => Err(format!("model file {}: {error}", path.display())),
+            })
+            .clone()
+    };
     for (index, method) in methods.iter().enumerate() {
         let (entry, description) = match &method.source {
             MethodSource::Absent(reason) => {
@@ -276,26 +315,39 @@ pub(super) fn prepare(
             MethodSource::Custom(_) => (Entry::Custom, "custom restorer".to_string()),
             MethodSource::Model(spec) => {
                 let path = spec.path_for(class);
-                let model = loaded
-                    .entry(path.clone())
-                    .or_insert_with(|| match ModelFile::load(&path, &device) {
-                        Ok(file) => {
-                            prepared.models.push(file);
-                            Ok(prepared.models.len() - 1)
-                        }
-                        Err(error) => Err(format!("model file {}: {error}", path.display())),
+                let large_break_path = spec.large_break_path_for(class);
+                let mut usable = |path: &PathBuf| {
+                    load(&mut prepared.models, path).and_then(|m| {
+                        check_model(&prepared.models[m], spec.kind, class, test_seeds).map(|()| m)
                     })
-                    .clone();
-                match model.and_then(|m| {
-                    check_model(&prepared.models[m], spec.kind, class, test_seeds).map(|()| m)
-                }) {
+                };
+                let models = usable(&path).and_then(|model| {
+                    let large_break = large_break_path
+                        .as_ref()
+                        .map(|large| {
+                            usable(large).map_err(|reason| {
+                                format!("large-break model {}: {reason}", large.display())
+                            })
+                        })
+                        .transpose()?;
+                    Ok((model, large_break))
+                });
+                match models {
                     Err(reason) => (
                         Entry::Skipped(reason.clone()),
                         format!("{} (skipped: {reason})", path.display()),
                     ),
-                    Ok(model) => {
-                        let description = describe(&path, &prepared.models[model], spec);
-                        let group = prepared.join_group(index, &method.label, model, spec);
+                    Ok((model, large_break)) => {
+                        let mut description = describe(&path, &prepared.models[model], spec);
+                        if let (Some(large), Some(_)) = (&large_break_path, large_break) {
+                            description.push_str(&format!(
+                                "; restored again with {} where the prediction reaches the edge \
+                                 of the model's frame",
+                                large.display()
+                            ));
+                        }
+                        let group =
+                            prepared.join_group(index, &method.label, model, large_break, spec);
                         (Entry::Model { group }, description)
                     }
                 }
@@ -384,13 +436,23 @@ impl PreparedMethods {
 
     /// Puts method `index` into a job with other methods it can share a latent fit with, or a
     /// new one; returns the group.
-    fn join_group(&mut self, index: usize, label: &str, model: usize, spec: &ModelMethod) -> usize {
+    fn join_group(
+        &mut self,
+        index: usize,
+        label: &str,
+        model: usize,
+        large_break: Option<usize>,
+        spec: &ModelMethod,
+    ) -> usize {
         let options = spec.effective_options(&self.models[model]);
+        let large_break_options =
+            large_break.map(|large| (large, spec.effective_options(&self.models[large])));
         let trains = options.ttt_iterations > 0;
         let shareable = |group: &Group| {
             group.kind == ModelKind::Networks
                 && spec.kind == ModelKind::Networks
                 && group.model == model
+                && group.large_break.as_ref().map(|(large, _)| *large) == large_break
                 && fit_and_training(&group.options) == fit_and_training(&options)
                 && !(trains
                     && !group.with_ttt.is_empty()
@@ -404,6 +466,9 @@ impl PreparedMethods {
                     model,
                     kind: spec.kind,
                     options: without_ttt(&options),
+                    large_break: large_break_options
+                        .as_ref()
+                        .map(|(large, options)| (*large, without_ttt(options))),
                     without_ttt: Vec::new(),
                     with_ttt: Vec::new(),
                     label: String::new(),
@@ -416,6 +481,7 @@ impl PreparedMethods {
         if trains {
             entry.with_ttt.push((index, join));
             entry.options = options;
+            entry.large_break = large_break_options;
         } else {
             entry.without_ttt.push((index, join));
         }
@@ -467,8 +533,7 @@ impl PreparedMethods {
                 }
                 &Entry::Model { group } => {
                     let group = &self.groups[group];
-                    let model = &self.models[group.model];
-                    let results = run_group(group, model, fractured, &mut |p: &Progress| {
+                    let results = run_group(group, &self.models, fractured, &mut |p: &Progress| {
                         let go_on = report(super::EvalStage::Restoring {
                             methods: &group.label,
                             progress: p,
@@ -502,8 +567,98 @@ fn fit_and_training(options: &RestoreOptions) -> RestoreOptions {
 }
 
 /// One restore job serving every member of `group`: the latent fit once, the untrained
-/// members' meshes, then test-time training once and the trained members' meshes.
+/// members' meshes, then test-time training once and the trained members' meshes; then, where
+/// the group has a large-break model, one more job with it for the members whose restoration
+/// reached the edge of the frame ([`restore_large_breaks`]).
 fn run_group(
+    group: &Group,
+    models: &[ModelFile],
+    fractured: &Mesh,
+    progress: &mut dyn FnMut(&Progress) -> bool,
+) -> Vec<(usize, Outcome)> {
+    let outcomes = run_job(group, &models[group.model], fractured, progress);
+    match &group.large_break {
+        Some(large_break) => {
+            restore_large_breaks(group, large_break, outcomes, models, fractured, progress)
+        }
+        None => outcomes,
+    }
+}
+
+/// Restores the members of `group` whose prediction reached the edge of its model's frame again
+/// with the large-break model (one job, as [`run_job`]) and takes that prediction, charged
+/// both restores' time; where the second restore fails, the first prediction stays.
+fn restore_large_breaks(
+    group: &Group,
+    (large_break, options): &(usize, RestoreOptions),
+    mut outcomes: Vec<(usize, Outcome)>,
+    models: &[ModelFile],
+    fractured: &Mesh,
+    progress: &mut dyn FnMut(&Progress) -> bool,
+) -> Vec<(usize, Outcome)> {
+    let reached = |member: usize| {
+        outcomes.iter().any(|(m, outcome)| {
+            *m == member
+                && matches!(outcome, Outcome::Predicted { prediction, .. } if prediction.frame_edge.reached)
+        })
+    };
+    let pick = |members: &[(usize, JoinConfig)]| -> Vec<(usize, JoinConfig)> {
+        members
+            .iter()
+            .copied()
+            .filter(|&(member, _)| reached(member))
+            .collect()
+    };
+    let (without, with) = (pick(&group.without_ttt), pick(&group.with_ttt));
+    if without.is_empty() && with.is_empty() {
+        return outcomes;
+    }
+    let again = Group {
+        model: *large_break,
+        kind: group.kind,
+        options: if with.is_empty() {
+            without_ttt(options)
+        } else {
+            options.clone()
+        },
+        large_break: None,
+        without_ttt: without,
+        with_ttt: with,
+        label: format!("{} (large-break model)", group.label),
+    };
+    for (member, outcome) in run_job(&again, &models[*large_break], fractured, progress) {
+        let Outcome::Predicted {
+            mut prediction,
+            seconds,
+        } = outcome
+        else {
+            continue;
+        };
+        if prediction.restoration.is_err() {
+            continue;
+        }
+        if let Some((_, Outcome::Predicted { seconds: first, .. })) =
+            outcomes.iter().find(|(m, _)| *m == member)
+        {
+            let seconds = seconds + first;
+            prediction.frame_edge = FrameEdge {
+                reached: true,
+                large_break_model: true,
+            };
+            let replaced = Outcome::Predicted {
+                prediction,
+                seconds,
+            };
+            if let Some(slot) = outcomes.iter_mut().find(|(m, _)| *m == member) {
+                slot.1 = replaced;
+            }
+        }
+    }
+    outcomes
+}
+
+/// The restore job of [`run_group`] with `model`.
+fn run_job(
     group: &Group,
     model: &ModelFile,
     fractured: &Mesh,
@@ -542,6 +697,7 @@ fn run_group(
         let prediction = Prediction {
             complete,
             restoration,
+            frame_edge: FrameEdge::default(),
         };
         let seconds = started.elapsed().as_secs_f64();
         return members
@@ -598,7 +754,12 @@ fn extract_members(
     let complete = job.extract(Part::Complete, progress);
     let complete_time = extracted.elapsed();
     // Members with the same join share one extraction (and its time).
-    let mut done: Vec<(JoinConfig, Result<Mesh, JobError>, std::time::Duration)> = Vec::new();
+    let mut done: Vec<(
+        JoinConfig,
+        Result<Mesh, JobError>,
+        bool,
+        std::time::Duration,
+    )> = Vec::new();
     members
         .iter()
         .map(|&(member, join)| {
@@ -609,14 +770,19 @@ fn extract_members(
                     let restoration = job
                         .set_join(join)
                         .and_then(|()| job.extract(Part::Restoration, progress));
-                    done.push((join, restoration, own.elapsed()));
+                    let reached = job.reached_domain_edge();
+                    done.push((join, restoration, reached, own.elapsed()));
                     done.len() - 1
                 }
             };
-            let (_, restoration, own) = &done[index];
+            let (_, restoration, reached, own) = &done[index];
             let prediction = Prediction {
                 complete: complete.clone(),
                 restoration: restoration.clone(),
+                frame_edge: FrameEdge {
+                    reached: *reached,
+                    large_break_model: false,
+                },
             };
             let seconds = (before + complete_time + *own).as_secs_f64();
             (

@@ -357,6 +357,19 @@ pub struct Prediction {
     pub complete: Result<Mesh, JobError>,
     /// The predicted restoration R.
     pub restoration: Result<Mesh, JobError>,
+    /// Whether the restoration reached the edge of the model's frame, and what was done then.
+    pub frame_edge: FrameEdge,
+}
+
+/// A restoration against the edge of the model's frame (README.md, "Large breaks").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FrameEdge {
+    /// The method's model predicted a shape that reaches the edge of its frame
+    /// ([`RestoreJob::reached_domain_edge`](shapemend::restore::job::RestoreJob::reached_domain_edge)).
+    pub reached: bool,
+    /// So the object was restored again with the method's large-break model, and this is that
+    /// restoration.
+    pub large_break_model: bool,
 }
 
 /// A restoration method other than the model-file ones (a calibration oracle, an external
@@ -463,6 +476,8 @@ pub struct ObjectRow {
     pub join: Option<JoinReport>,
     /// The object's sampling floors (`None` when the object could not be made).
     pub floors: Option<Floors>,
+    /// The frame-edge report of the prediction (default when nothing was predicted).
+    pub frame_edge: FrameEdge,
     /// Wall-clock seconds of the restore, extraction included (for two methods sharing one
     /// latent fit, each is charged the fit, as if it had run alone).
     pub seconds: f64,
@@ -604,6 +619,7 @@ pub fn evaluate(
                                 restoration: None,
                                 join: None,
                                 floors: None,
+                                frame_edge: FrameEdge::default(),
                                 seconds: 0.0,
                             })
                             .collect()
@@ -701,6 +717,7 @@ fn evaluate_object(
             restoration: None,
             join: None,
             floors: Some(floors),
+            frame_edge: FrameEdge::default(),
             seconds: 0.0,
         };
         match outcome {
@@ -714,6 +731,7 @@ fn evaluate_object(
                 seconds,
             } => {
                 row.seconds = seconds;
+                row.frame_edge = prediction.frame_edge;
                 let mut problems = Vec::new();
                 row.complete = score_part(
                     "complete",

@@ -460,6 +460,30 @@ impl EvalReport {
             let _ = writeln!(out, "{line}");
         }
         let _ = writeln!(out);
+        for (label, _) in &self.methods {
+            let rows: Vec<&ObjectRow> = self.rows_of(dataset, None, Some(label)).collect();
+            let reached: Vec<&&ObjectRow> = rows.iter().filter(|r| r.frame_edge.reached).collect();
+            if reached.is_empty() {
+                continue;
+            }
+            let again = reached
+                .iter()
+                .filter(|r| r.frame_edge.large_break_model)
+                .count();
+            let _ = writeln!(
+                out,
+                "- {label}: the prediction reached the edge of the model's frame on {} of {} \
+                 objects ({}); restored again with the large-break model: {again}",
+                reached.len(),
+                rows.len(),
+                reached
+                    .iter()
+                    .map(|r| format!("{} {}", r.class, r.index))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        let _ = writeln!(out);
     }
 
     /// Per pair of methods that ran on the same objects, on how many objects the later one's
@@ -518,7 +542,7 @@ impl EvalReport {
              cd_restoration_dense_e4,nc_complete,nc_restoration,floor_complete_e4,\
              floor_restoration_e4,floor_complete_dense_e4,floor_restoration_dense_e4,floor_nc_complete,\
              floor_nc_restoration,seconds,overlap,interface_mean,interface_p95,artefact_score,\
-             pieces,watertight,complete_beyond_domain\n",
+             pieces,watertight,complete_beyond_domain,reached_frame_edge,large_break_model\n",
         );
         for r in &self.rows {
             let score = |s: Option<PartScore>, pick: fn(&PartScore) -> f64, scale: f64| {
@@ -562,6 +586,8 @@ impl EvalReport {
                 r.join.map_or(String::new(), |j| j.pieces.to_string()),
                 r.join.map_or(String::new(), |j| j.watertight.to_string()),
                 number(r.complete_beyond_domain),
+                r.frame_edge.reached.to_string(),
+                r.frame_edge.large_break_model.to_string(),
             ];
             let line: Vec<String> = fields.iter().map(|f| csv_field(f)).collect();
             out.push_str(&line.join(","));

@@ -116,6 +116,7 @@ impl Restorer for Oracle {
         Ok(Prediction {
             complete: Ok(object.meshes.complete),
             restoration: Ok(object.meshes.restoration),
+            frame_edge: FrameEdge::default(),
         })
     }
 }
@@ -128,6 +129,7 @@ impl Restorer for Empty {
         Ok(Prediction {
             complete: Err(JobError::EmptyResult),
             restoration: Err(JobError::EmptyResult),
+            frame_edge: FrameEdge::default(),
         })
     }
 }
