@@ -5,6 +5,9 @@
 #   KIND=deepmend bash models/train.sh ...   the DeepMend column (preset deepmend-cpu) as
 #                                            models/deepmend-<class>.smm
 #   Both train with the class's own budget (class_flags), so the columns compare at equal steps.
+#   KIND=large bash models/train.sh bottle   the large-break model models/bottle-large.smm
+#                                            (Dataset-2 fractures, F at side 0.4 of the frame,
+#                                            16,000 steps: about 45 min on one thread)
 #   PRESET=cpu-wide OUT=target/train bash models/train.sh mug   a preset comparison (not shipped)
 # Recipe (models/README.md; `shapemend train`'s defaults, TrainRecipe::SHIPPED): 256 procedural
 # shapes per class with Dataset-1 fractures, 30k labelled samples each, 8 shapes x 1024 points
@@ -27,8 +30,12 @@ case "$kind" in
   shipped) extra=(); prefix="${PRESET:+$PRESET-}" ;;
   baseline) extra=(--no-break); prefix="baseline-${PRESET:+$PRESET-}" ;;
   deepmend) extra=(); preset=deepmend-cpu; prefix="deepmend-" ;;
-  *) echo "KIND must be shipped, baseline or deepmend" >&2; exit 2 ;;
+  large) extra=(--removed 0.45..0.55 --frame-side 0.4 --infer-starts 4); prefix="" ;;
+  *) echo "KIND must be shipped, baseline, deepmend or large" >&2; exit 2 ;;
 esac
+suffix=""
+[ "$kind" = large ] && suffix="-large"
+
 resume=()
 [ -n "${RESUME:-}" ] && resume=(--resume)
 # Per-class departures from the recipe, chosen by measurement (models/README.md, "The recipe"):
@@ -39,6 +46,10 @@ resume=()
 # four latent-fit starts. The baseline and DeepMend columns train with the same
 # flags (the skin cut and the starts are ours only).
 class_flags() {
+  if [ "$kind" = large ]; then
+    echo --shapes 1024 --epochs 125 --lr-halving 84 --validate-every 25 --validation-shapes 8
+    return 0
+  fi
   case "$1" in
     vase|bottle) echo --epochs 500 --lr-halving 125 --validate-every 50 --validation-shapes 8 ;;
     mug|table|chair|cup) echo --shapes 1024 --epochs 48 --lr-halving 32 --validate-every 12 --validation-shapes 8 ;;
@@ -52,8 +63,8 @@ train_one() {
   # The recipe is `shapemend train`'s defaults (TrainRecipe::SHIPPED in src/train/recipe.rs).
   # shellcheck disable=SC2046
   "$bin" train --class "$class" --preset "$preset" "${extra[@]}" $(class_flags "$class") \
-    --checkpoint "target/train/$prefix$class.ckpt" --checkpoint-every 10 --threads 1 "${resume[@]}" \
-    --out "$out/$prefix$class.smm" > "target/train/$prefix$class.log" 2>&1
+    --checkpoint "target/train/$prefix$class$suffix.ckpt" --checkpoint-every 10 --threads 1 "${resume[@]}" \
+    --out "$out/$prefix$class$suffix.smm" > "target/train/$prefix$class$suffix.log" 2>&1
 }
 running=0
 for class in "${classes[@]}"; do
@@ -62,4 +73,4 @@ for class in "${classes[@]}"; do
   if [ "$running" -ge "$lanes" ]; then wait -n; running=$((running - 1)); fi
 done
 wait
-for class in "${classes[@]}"; do tail -n 1 "target/train/$prefix$class.log"; done
+for class in "${classes[@]}"; do tail -n 1 "target/train/$prefix$class$suffix.log"; done

@@ -38,6 +38,10 @@ pub(super) struct CheckpointHeader {
     /// Absent in checkpoints written before the fused kernel trained: those hold burn's.
     #[serde(default)]
     optimizer: OptimizerKind,
+    /// Wall-clock seconds of training up to this checkpoint, over every resumed run (absent,
+    /// so 0, in checkpoints written before stop 21).
+    #[serde(default)]
+    pub(super) seconds: f64,
 }
 
 /// A resumable training state on disk: the networks, the codes, both Adam states (burn's
@@ -54,7 +58,12 @@ pub struct Checkpoint {
 }
 
 impl Checkpoint {
-    pub(super) fn from_state(state: &TrainState, config: &TrainConfig) -> Result<Self, TrainError> {
+    /// The checkpoint of `state` after `seconds` of training in all.
+    pub(super) fn from_state(
+        state: &TrainState,
+        config: &TrainConfig,
+        seconds: f64,
+    ) -> Result<Self, TrainError> {
         let (decoder, decoder_ids, code_ids) = state.engine.parameters();
         let optimizers = state.engine.optimizer_states()?;
         let codes = state.engine.latents();
@@ -70,6 +79,7 @@ impl Checkpoint {
                 best_epoch: state.best.as_ref().map_or(0, |b| b.epoch),
                 last_losses: state.last_losses,
                 optimizer: optimizers.kind,
+                seconds,
             },
             decoder,
             codes,
@@ -222,6 +232,7 @@ impl Checkpoint {
             epochs_done: header.epochs_done,
             best,
             last_losses: header.last_losses,
+            seconds_before: header.seconds,
         })
     }
 }

@@ -271,6 +271,8 @@ struct TrainState {
     epochs_done: usize,
     best: Option<Best>,
     last_losses: LossSummary,
+    /// Wall-clock seconds the runs before this one (a resumed checkpoint's) trained.
+    seconds_before: f64,
 }
 
 struct Best {
@@ -341,6 +343,7 @@ impl TrainState {
             epochs_done: 0,
             best: None,
             last_losses: LossSummary::default(),
+            seconds_before: 0.0,
         })
     }
 }
@@ -457,7 +460,8 @@ fn run(
             && epoch % config.checkpoint_every == 0
             && let Some(path) = &config.checkpoint_path
         {
-            Checkpoint::from_state(&state, config)?.write(path)?;
+            let seconds = state.seconds_before + started.elapsed().as_secs_f64();
+            Checkpoint::from_state(&state, config, seconds)?.write(path)?;
         }
     }
 
@@ -471,7 +475,7 @@ fn run(
         latents,
         summary: TrainingSummary {
             epochs: state.epochs_done,
-            seconds: started.elapsed().as_secs_f64(),
+            seconds: state.seconds_before + started.elapsed().as_secs_f64(),
             shapes: shapes.len(),
             final_losses: state.last_losses,
             validation_cd,
@@ -775,7 +779,7 @@ mod tests {
             checkpoint_path: Some(path.clone()),
             ..tiny_config(2)
         };
-        train(
+        let first = train(
             &shapes,
             &model,
             &interrupted,
@@ -785,6 +789,9 @@ mod tests {
         .unwrap();
         let mut absurd = Checkpoint::read(&path).unwrap();
         assert_eq!(absurd.epochs_done(), 2);
+        // The checkpoint carries the time trained so far, which the resumed run adds to.
+        let before = absurd.header.seconds;
+        assert!(before > 0.0 && before <= first.summary.seconds);
         absurd.header.model.complete.hidden_layers = 1 << 40;
         absurd.header.model.complete.width = 1 << 40;
         let refused = Checkpoint::from_bytes(&absurd.to_bytes().unwrap());
@@ -815,6 +822,7 @@ mod tests {
         std::fs::remove_file(&path).unwrap();
         assert!(matches!(refused, Err(TrainError::Checkpoint(_))));
         assert_eq!(resumed.summary.epochs, 4);
+        assert!(resumed.summary.seconds > before);
         let a = straight.decoder.named_tensors();
         let b = resumed.decoder.named_tensors();
         for (a, b) in a.iter().zip(&b) {
