@@ -1701,7 +1701,6 @@ fn restore(
     if let (Some(path), Some(mesh)) = (complete, &run.complete) {
         write_mesh(mesh, path, None)?;
     }
-    drop(on_progress);
     if let Some((_, b)) = bar.take() {
         b.finish();
     }
