@@ -123,6 +123,9 @@ def load_library(path=None):
         ),
         "shapemend_job_free": (None, [handle]),
     }
+    # ABI minor 4 and later; an older library restores the same, without the warning.
+    if hasattr(lib, "shapemend_job_reached_frame_edge"):
+        signatures["shapemend_job_reached_frame_edge"] = (status, [handle, ctypes.POINTER(ctypes.c_int32)])
     for name, (restype, argtypes) in signatures.items():
         function = getattr(lib, name)
         function.restype = restype
@@ -208,6 +211,18 @@ def restore(lib, model_path, points, facets, settings=None, float_settings=None,
             ),
             "extract",
         )
+        reached = ctypes.c_int32(0)
+        if (
+            hasattr(lib, "shapemend_job_reached_frame_edge")
+            and lib.shapemend_job_reached_frame_edge(job, ctypes.byref(reached)) == SHAPEMEND_OK
+            and reached.value
+        ):
+            print(
+                "shapemend: warning: the predicted shape reaches the edge of the model's frame, so the "
+                "restoration is cut off there (a break larger than the model was trained for; try a "
+                "large-break model such as models/bottle-large.smm)",
+                file=sys.stderr,
+            )
         return mesh_to_lists(lib, restoration)
     finally:
         for free, handle in reversed(handles):
