@@ -34,6 +34,23 @@ enum Bowl {
 }
 
 impl Bowl {
+    /// Draw ranges of a stemmed bowl, in draw order: the nominal radius, then the four shape
+    /// factors of [`CupDesign::shape`]; `None` for the tumbler.
+    fn stemmed_ranges(self) -> Option<[(f32, f32); 5]> {
+        match self {
+            Self::Round => Some([(0.2, 0.36), (0.8, 1.2), (1.0, 1.3), (0.3, 0.6), (0.75, 1.0)]),
+            Self::Tulip => Some([
+                (0.16, 0.28),
+                (0.4, 0.8),
+                (1.0, 1.25),
+                (0.5, 0.9),
+                (0.7, 0.9),
+            ]),
+            Self::Flared => Some([(0.18, 0.4), (0.3, 0.7), (0.5, 0.9), (0.3, 0.7), (1.0, 1.3)]),
+            Self::Tumbler => None,
+        }
+    }
+
     fn name(self) -> &'static str {
         match self {
             Self::Round => "round",
@@ -84,36 +101,13 @@ impl CupDesign {
             u if u < 0.75 => Bowl::Tulip,
             _ => Bowl::Flared,
         };
-        let (radius, shape) = match bowl {
-            Bowl::Round => (
-                uniform(rng, 0.2, 0.36),
-                [
-                    uniform(rng, 0.8, 1.2),
-                    uniform(rng, 1.0, 1.3),
-                    uniform(rng, 0.3, 0.6),
-                    uniform(rng, 0.75, 1.0),
-                ],
-            ),
-            Bowl::Tulip => (
-                uniform(rng, 0.16, 0.28),
-                [
-                    uniform(rng, 0.4, 0.8),
-                    uniform(rng, 1.0, 1.25),
-                    uniform(rng, 0.5, 0.9),
-                    uniform(rng, 0.7, 0.9),
-                ],
-            ),
-            Bowl::Flared => (
-                uniform(rng, 0.18, 0.4),
-                [
-                    uniform(rng, 0.3, 0.7),
-                    uniform(rng, 0.5, 0.9),
-                    uniform(rng, 0.3, 0.7),
-                    uniform(rng, 1.0, 1.3),
-                ],
+        let (radius, shape) = match bowl.stemmed_ranges() {
+            Some([radius, shape @ ..]) => (
+                uniform(rng, radius.0, radius.1),
+                shape.map(|(lo, hi)| uniform(rng, lo, hi)),
             ),
             // Base radius and the rim over the base.
-            Bowl::Tumbler => (
+            None => (
                 uniform(rng, 0.18, 0.36),
                 [0.0, 0.0, 0.0, uniform(rng, 1.0, 1.45)],
             ),

@@ -637,21 +637,17 @@ fn restore_large_breaks(
         if prediction.restoration.is_err() {
             continue;
         }
-        if let Some((_, Outcome::Predicted { seconds: first, .. })) =
-            outcomes.iter().find(|(m, _)| *m == member)
+        if let Some((_, slot)) = outcomes.iter_mut().find(|(m, _)| *m == member)
+            && let Outcome::Predicted { seconds: first, .. } = slot
         {
-            let seconds = seconds + first;
             prediction.frame_edge = FrameEdge {
                 reached: true,
                 large_break_model: true,
             };
-            let replaced = Outcome::Predicted {
+            *slot = Outcome::Predicted {
                 prediction,
-                seconds,
+                seconds: seconds + *first,
             };
-            if let Some(slot) = outcomes.iter_mut().find(|(m, _)| *m == member) {
-                slot.1 = replaced;
-            }
         }
     }
     outcomes
