@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Compact tables of models/README.md from the eval.csv files `shapemend eval` writes.
 
-    python3 models/tables.py docs/eval/dataset1/eval.csv [--variant "skin 0.05"]
+    python3 models/tables.py docs/eval/shipped/dataset1.csv [--variant "skin 0.05"] [--classes mug,vase]
 
 Prints, per data set of the file, CD x1e-4 at 30k points (mean / median over objects) of the
 complete shape (C) and the restoration (R) for the DeepSDF-style baseline, DeepMend, ours w/o
@@ -29,8 +29,12 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("csv")
     parser.add_argument("--variant", help="label suffix of a join variant, e.g. 'skin 0.05'")
+    parser.add_argument("--classes", help="only these classes, comma-separated (e.g. the issue's five)")
     args = parser.parse_args()
     rows = list(csv.DictReader(open(args.csv)))
+    if args.classes:
+        wanted = args.classes.split(",")
+        rows = [row for row in rows if row["class"] in wanted]
     methods = [BASE, DEEPMEND, WITHOUT, WITH]
     if args.variant:
         methods += [f"{WITHOUT}, {args.variant}", f"{WITH}, {args.variant}"]
@@ -102,8 +106,11 @@ def main():
         print("|---|---:|---:|" + "---:|" * len(methods))
         for cls in classes + ["all"]:
             keys = [k for k in by if k[0] == dataset and (cls == "all" or k[1] == cls)]
-            share = {k: next(float(r["complete_beyond_domain"]) for r in by[k].values()
-                             if r["complete_beyond_domain"] != "") for k in keys}
+            # Rows of runs before the column have it empty: such objects are left out here.
+            share = {k: next((float(r["complete_beyond_domain"]) for r in by[k].values()
+                              if r.get("complete_beyond_domain", "") != ""), None) for k in keys}
+            share = {k: s for k, s in share.items() if s is not None}
+            keys = list(share)
             beyond = [s for s in share.values() if s > BEYOND]
             cells = [cls, f"{len(beyond)} of {len(keys)}",
                      f"{100 * statistics.mean(beyond):.1f}" if beyond else "–"]

@@ -5,9 +5,10 @@
 #   KIND=deepmend bash models/train.sh ...   the DeepMend column (preset deepmend-cpu) as
 #                                            models/deepmend-<class>.smm
 #   Both train with the class's own budget (class_flags), so the columns compare at equal steps.
-#   KIND=large bash models/train.sh bottle   the large-break model models/bottle-large.smm
-#                                            (Dataset-2 fractures, F at side 0.4 of the frame,
-#                                            16,000 steps: about 45 min on one thread)
+#   KIND=large bash models/train.sh bottle table cup   the large-break models
+#                                            models/<class>-large.smm (Dataset-2 fractures, F at
+#                                            side 0.4 of the frame, 16,000 steps: about 45 min on
+#                                            one thread of the Intel Xeon; the class's skin cut)
 #   PRESET=cpu-wide OUT=target/train bash models/train.sh mug   a preset comparison (not shipped)
 # Recipe (models/README.md; `shapemend train`'s defaults, TrainRecipe::SHIPPED): 256 procedural
 # shapes per class with Dataset-1 fractures, 30k labelled samples each, 8 shapes x 1024 points
@@ -42,19 +43,23 @@ resume=()
 # the vase and the bottle train 4x as long (16,000 steps; 8 validation shapes every 50 epochs),
 # about 67 and 51 min on one thread; the mug, the table, the chair and the cup train 1024 shapes
 # for 6144 steps (11-19 min); the table, the vase and the chair recommend the join's skin cut at depth 0.05
-# to their restores (the vase and the chair since stop 19), the vase, the bottle, the chair and the cup
+# to their restores (the vase and the chair since stop 19), the cup at 0.15 (since stop 22), the vase, the bottle, the chair and the cup
 # four latent-fit starts. The baseline and DeepMend columns train with the same
 # flags (the skin cut and the starts are ours only).
 class_flags() {
   if [ "$kind" = large ]; then
     echo --shapes 1024 --epochs 125 --lr-halving 84 --validate-every 25 --validation-shapes 8
+    case "$1" in table|vase|chair) echo --join-skin-depth 0.05 ;; cup) echo --join-skin-depth 0.15 ;; esac
     return 0
   fi
   case "$1" in
     vase|bottle) echo --epochs 500 --lr-halving 125 --validate-every 50 --validation-shapes 8 ;;
     mug|table|chair|cup) echo --shapes 1024 --epochs 48 --lr-halving 32 --validate-every 12 --validation-shapes 8 ;;
   esac
-  case "$kind:$1" in shipped:table|shipped:vase|shipped:chair) echo --join-skin-depth 0.05 ;; esac
+  case "$kind:$1" in
+    shipped:table|shipped:vase|shipped:chair) echo --join-skin-depth 0.05 ;;
+    shipped:cup) echo --join-skin-depth 0.15 ;;
+  esac
   case "$kind:$1" in shipped:vase|shipped:bottle|shipped:chair|shipped:cup) echo --infer-starts 4 ;; esac
   return 0
 }

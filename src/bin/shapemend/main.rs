@@ -434,10 +434,11 @@ enum Command {
         /// --join-skin-depth`; 0: no cut; default: each model file's recommendation).
         #[arg(long)]
         join_skin_depth: Option<f32>,
-        /// Also score ours w/o and w/ TTT with the join's skin cut at this depth, on the same
-        /// fits and test-time trained networks (methods "ours …, skin D").
-        #[arg(long)]
-        compare_join_skin_depth: Option<f32>,
+        /// Also score ours w/o and w/ TTT with the join's skin cut at each of these depths
+        /// (comma-separated), on the same fits and test-time trained networks (methods "ours …,
+        /// skin D").
+        #[arg(long, value_delimiter = ',')]
+        compare_join_skin_depth: Vec<f32>,
         /// A large-break model per class for ours (`{class}` is replaced by the class name;
         /// classes without the file have none): an object whose restoration reaches the edge of
         /// the model's frame is restored again with it, as `restore --large-break-model` does.
@@ -889,7 +890,7 @@ fn run(command: Command) -> CliResult {
                 &options,
             );
             options.validate()?;
-            if let Some(depth) = compare_join_skin_depth {
+            for depth in compare_join_skin_depth {
                 let variant = RestoreOptions {
                     join: JoinConfig {
                         skin_depth: skin_depth_choice(Some(depth)),
