@@ -49,7 +49,7 @@ resume=()
 class_flags() {
   if [ "$kind" = large ]; then
     echo --shapes 1024 --epochs 125 --lr-halving 84 --validate-every 25 --validation-shapes 8
-    case "$1" in table|vase|chair) echo --join-skin-depth 0.05 ;; cup) echo --join-skin-depth 0.15 ;; esac
+    case "$1" in table|vase|chair) echo --join-skin-depth 0.05 ;; esac
     return 0
   fi
   case "$1" in

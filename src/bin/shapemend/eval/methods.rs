@@ -265,6 +265,9 @@ struct Group {
     /// The large-break model and the options of its job, for the members whose restoration
     /// reaches the edge of the model's frame.
     large_break: Option<(usize, RestoreOptions)>,
+    /// Each member's join for the large-break model: its method's settings with the large-break
+    /// file's recommendations (a skin cut left to the model is that file's, not the first's).
+    large_break_joins: Vec<(usize, JoinConfig)>,
     /// Untrained members and the join each extracts its restoration with.
     without_ttt: Vec<(usize, JoinConfig)>,
     /// Test-time trained members and their joins.
@@ -469,6 +472,7 @@ impl PreparedMethods {
                     large_break: large_break_options
                         .as_ref()
                         .map(|(large, options)| (*large, without_ttt(options))),
+                    large_break_joins: Vec::new(),
                     without_ttt: Vec::new(),
                     with_ttt: Vec::new(),
                     label: String::new(),
@@ -478,6 +482,9 @@ impl PreparedMethods {
         };
         let entry = &mut self.groups[group];
         let join = options.join;
+        if let Some((_, large_options)) = &large_break_options {
+            entry.large_break_joins.push((index, large_options.join));
+        }
         if trains {
             entry.with_ttt.push((index, join));
             entry.options = options;
@@ -602,11 +609,18 @@ fn restore_large_breaks(
                 && matches!(outcome, Outcome::Predicted { prediction, .. } if prediction.frame_edge.reached)
         })
     };
+    let large_join = |member: usize, first: JoinConfig| {
+        group
+            .large_break_joins
+            .iter()
+            .find(|(m, _)| *m == member)
+            .map_or(first, |(_, join)| *join)
+    };
     let pick = |members: &[(usize, JoinConfig)]| -> Vec<(usize, JoinConfig)> {
         members
             .iter()
-            .copied()
-            .filter(|&(member, _)| reached(member))
+            .filter(|&&(member, _)| reached(member))
+            .map(|&(member, join)| (member, large_join(member, join)))
             .collect()
     };
     let (without, with) = (pick(&group.without_ttt), pick(&group.with_ttt));
@@ -622,6 +636,7 @@ fn restore_large_breaks(
             options.clone()
         },
         large_break: None,
+        large_break_joins: Vec::new(),
         without_ttt: without,
         with_ttt: with,
         label: format!("{} (large-break model)", group.label),
@@ -790,4 +805,93 @@ fn extract_members(
             )
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shapemend::data::dataset::TEST_SEED_OFFSET;
+    use shapemend::model::file::{LossSummary, RestoreDefaults, TrainingSummary};
+    use shapemend::restore::join::SkinDepth;
+    use shapemend::train::test_support::trained_tiny;
+
+    /// Writes the tiny model as `dir/name` recommending the skin cut `depth` (none for `None`).
+    fn save(dir: &std::path::Path, name: &str, depth: Option<f32>) {
+        let training = TrainingSummary {
+            epochs: 1,
+            seconds: 1.0,
+            shapes: 4,
+            final_losses: LossSummary::default(),
+            validation_cd: None,
+            kept_epoch: 1,
+            seed: 7,
+        };
+        let defaults = RestoreDefaults {
+            join_skin_depth: depth,
+            ..RestoreDefaults::default()
+        };
+        ModelFile::new(trained_tiny().0.clone(), "mug", 1.0, training)
+            .with_restore_defaults(defaults)
+            .unwrap()
+            .save(&dir.join(name))
+            .unwrap();
+    }
+
+    #[test]
+    fn a_large_break_restore_takes_the_large_break_files_own_skin_cut() {
+        let dir =
+            std::env::temp_dir().join(format!("shapemend-large-joins-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        save(&dir, "mug.smm", Some(0.15));
+        save(&dir, "mug-large.smm", None);
+        let ours = dir.join("{class}.smm").display().to_string();
+        let large = dir.join("{class}-large.smm").display().to_string();
+        let options = RestoreOptions::default();
+        let explicit = RestoreOptions {
+            join: JoinConfig {
+                skin_depth: SkinDepth::Depth(0.05),
+                ..options.join
+            },
+            ..options.clone()
+        };
+        let mut methods = EvalMethod::standard(None, None, Some(&ours), &options);
+        methods.extend(EvalMethod::ours_variant(
+            "skin 0.05",
+            Some(&ours),
+            &explicit,
+        ));
+        let methods: Vec<EvalMethod> = methods
+            .into_iter()
+            .map(|m| m.with_large_break_model(&large))
+            .collect();
+        let seeds = TEST_SEED_OFFSET..TEST_SEED_OFFSET + 10;
+        let prepared = prepare(&methods, ShapeClass::Mug, &seeds);
+        let [group] = prepared.groups.as_slice() else {
+            panic!("one shared fit: {}", prepared.groups.len());
+        };
+        let first: Vec<Option<f32>> = (group.without_ttt.iter().chain(&group.with_ttt))
+            .map(|(_, join)| join.skin_depth.depth())
+            .collect();
+        let mut again: Vec<(usize, Option<f32>)> = group
+            .large_break_joins
+            .iter()
+            .map(|(member, join)| (*member, join.skin_depth.depth()))
+            .collect();
+        again.sort_by_key(|(member, _)| *member);
+        // The first restore cuts at the first file's 0.15; the large-break file recommends no
+        // cut; the variant's explicit 0.05 holds for both.
+        assert_eq!(first, [Some(0.15), Some(0.05), Some(0.15), Some(0.05)]);
+        let ours_members: Vec<usize> = methods
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| m.label.starts_with("ours"))
+            .map(|(i, _)| i)
+            .collect();
+        let expected: Vec<(usize, Option<f32>)> = ours_members
+            .iter()
+            .map(|&i| (i, methods[i].label.ends_with("skin 0.05").then_some(0.05)))
+            .collect();
+        assert_eq!(again, expected);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
