@@ -220,7 +220,7 @@ def restore(lib, model_path, points, facets, settings=None, float_settings=None,
             print(
                 "shapemend: warning: the predicted shape reaches the edge of the model's frame, so the "
                 "restoration is cut off there (a break larger than the model was trained for; try a "
-                "large-break model such as models/bottle-large.smm)",
+                "large-break model such as models/bottle-large.smm or models/cup-large.smm)",
                 file=sys.stderr,
             )
         return mesh_to_lists(lib, restoration)

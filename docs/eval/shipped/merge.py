@@ -18,29 +18,24 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 EVAL = os.path.dirname(HERE)
 
 # (output, [(source csv relative to docs/eval, which rows: a predicate on the row)]), in order.
-# A join variant's rows (same fits, another join setting) stand for ours where the shipped model
-# now recommends that setting: RENAMED maps their labels to the standard ones.
 ALL = lambda row: True
 OURS = lambda row: row["method"].startswith("ours")
-CUP_SKIN = {"ours w/o TTT, skin 0.15": "ours w/o TTT", "ours w/ TTT, skin 0.15": "ours w/ TTT"}
-RENAMED = CUP_SKIN
-CUP_SKIN_ROWS = lambda dataset: lambda row: row["dataset"] == dataset and row["method"] in CUP_SKIN
 SOURCES = {
     "dataset1.csv": [
         ("stop20/dataset1/shipped.csv", ALL),
         ("stop21/bottle-large-break-dataset1/eval.csv", OURS),
         ("stop21/cup/eval.csv", lambda row: row["dataset"] == "dataset1"),
-        ("stop22/cup-skin/eval.csv", CUP_SKIN_ROWS("dataset1")),
+        ("stop22/cup-large-break/eval.csv", lambda row: row["dataset"] == "dataset1" and OURS(row)),
     ],
     "dataset2.csv": [
         ("stop20/dataset2/shipped.csv", ALL),
         ("stop21/bottle-large-break-dataset2/eval.csv", OURS),
         ("stop21/cup/eval.csv", lambda row: row["dataset"] == "dataset2"),
-        ("stop22/cup-skin/eval.csv", CUP_SKIN_ROWS("dataset2")),
+        ("stop22/cup-large-break/eval.csv", lambda row: row["dataset"] == "dataset2" and OURS(row)),
     ],
     "real.csv": [
         ("stop21/real-shipped.csv", ALL),
-        ("stop22/real-cups-skin/eval.csv", CUP_SKIN_ROWS("dataset1")),
+        ("stop22/real-cups-large-break/eval.csv", OURS),
     ],
 }
 KEY = ("dataset", "class", "object", "method")
@@ -55,7 +50,6 @@ def merge(sources):
             for row in reader:
                 if not keep(row):
                     continue
-                row["method"] = RENAMED.get(row["method"], row["method"])
                 # Methods that are not this stack's (a join variant of an experiment) stay out.
                 if "," not in row["method"]:
                     rows[tuple(row[k] for k in KEY)] = row

@@ -369,7 +369,7 @@ enum Command {
         /// samples stops falling.
         #[arg(long)]
         no_ttt_stop: bool,
-        /// A model trained for large breaks in a larger frame (models/bottle-large.smm): when
+        /// A model trained for large breaks in a larger frame (models/bottle-large.smm, models/cup-large.smm): when
         /// the restore with --model predicts a shape that reaches the edge of its frame, restore
         /// again with this one and write its parts instead.
         #[arg(long)]

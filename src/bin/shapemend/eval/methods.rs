@@ -833,7 +833,7 @@ mod tests {
         ModelFile::new(trained_tiny().0.clone(), "mug", 1.0, training)
             .with_restore_defaults(defaults)
             .unwrap()
-            .save(&dir.join(name))
+            .save(dir.join(name))
             .unwrap();
     }
 
