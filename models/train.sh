@@ -5,10 +5,11 @@
 #   KIND=deepmend bash models/train.sh ...   the DeepMend column (preset deepmend-cpu) as
 #                                            models/deepmend-<class>.smm
 #   Both train with the class's own budget (class_flags), so the columns compare at equal steps.
-#   KIND=large bash models/train.sh bottle table cup   the large-break models
-#                                            models/<class>-large.smm (Dataset-2 fractures, F at
-#                                            side 0.4 of the frame, 16,000 steps: about 45 min on
-#                                            one thread of the Intel Xeon; the class's skin cut)
+#   KIND=large bash models/train.sh bottle cup   the large-break models models/<class>-large.smm
+#                                            (Dataset-2 fractures, F at side 0.4 of the frame,
+#                                            16,000 steps: 30-45 min on one thread; the table,
+#                                            vase and chair would take their 0.05 skin cut, the
+#                                            cup none; `table` makes the rejected large table)
 #   PRESET=cpu-wide OUT=target/train bash models/train.sh mug   a preset comparison (not shipped)
 # Recipe (models/README.md; `shapemend train`'s defaults, TrainRecipe::SHIPPED): 256 procedural
 # shapes per class with Dataset-1 fractures, 30k labelled samples each, 8 shapes x 1024 points

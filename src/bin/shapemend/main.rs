@@ -369,9 +369,9 @@ enum Command {
         /// samples stops falling.
         #[arg(long)]
         no_ttt_stop: bool,
-        /// A model trained for large breaks in a larger frame (models/bottle-large.smm, models/cup-large.smm): when
-        /// the restore with --model predicts a shape that reaches the edge of its frame, restore
-        /// again with this one and write its parts instead.
+        /// A model trained for large breaks in a larger frame (models/bottle-large.smm,
+        /// models/cup-large.smm): when the restore with --model predicts a shape that reaches
+        /// the edge of its frame, restore again with this one and write its parts instead.
         #[arg(long)]
         large_break_model: Option<PathBuf>,
     },
