@@ -12,15 +12,14 @@ def stl(p):
     return a['v'].reshape(-1,3,3).astype(np.float64)
 def vol(t): return abs(np.einsum('ij,ij->i',t[:,0],np.cross(t[:,1],t[:,2])).sum()/6)
 for d in sorted(glob.glob(sys.argv[1]+'/*')):
-    f=stl(d+'/fractured.stl').reshape(-1,3); lo,hi=f.min(0),f.max(0); L=(hi-lo).max()
-    out=[os.path.basename(d)]
-    for m in ('ours-w--TTT',):
-        p=d+f'/{m}-restoration.stl'
-        if not os.path.exists(p): out.append('none'); continue
-        t=stl(p); r=t.reshape(-1,3)
-        reach=max((r.max(0)-hi).max(),(lo-r.min(0)).max(),0)/L
-        # share of R vertices outside F's box
-        outside=np.mean(np.any((r>hi+1e-3*L)|(r<lo-1e-3*L),axis=1))
-        ratio=vol(t)/vol(stl(d+'/fractured.stl'))
-        out+= [f'reach={reach:.3f}', f'out={outside:.2f}', f'R/F={ratio:.2f}']
-    print(' '.join(out))
+    fractured=stl(d+'/fractured.stl'); f=fractured.reshape(-1,3)
+    lo,hi=f.min(0),f.max(0); L=(hi-lo).max()
+    p=d+'/ours-w--TTT-restoration.stl'
+    if not os.path.exists(p):
+        print(os.path.basename(d), 'none'); continue
+    t=stl(p); r=t.reshape(-1,3)
+    reach=max((r.max(0)-hi).max(),(lo-r.min(0)).max(),0)/L
+    # share of R vertices outside F's box
+    outside=np.mean(np.any((r>hi+1e-3*L)|(r<lo-1e-3*L),axis=1))
+    ratio=vol(t)/vol(fractured)
+    print(os.path.basename(d), f'reach={reach:.3f}', f'out={outside:.2f}', f'R/F={ratio:.2f}')

@@ -809,28 +809,19 @@ fn extract_members(
 
 #[cfg(test)]
 mod tests {
+    use super::super::tests::{summary, temp_dir, with_skin_depth};
     use super::*;
     use shapemend::data::dataset::TEST_SEED_OFFSET;
-    use shapemend::model::file::{LossSummary, RestoreDefaults, TrainingSummary};
-    use shapemend::restore::join::SkinDepth;
+    use shapemend::model::file::RestoreDefaults;
     use shapemend::train::test_support::trained_tiny;
 
     /// Writes the tiny model as `dir/name` recommending the skin cut `depth` (none for `None`).
     fn save(dir: &std::path::Path, name: &str, depth: Option<f32>) {
-        let training = TrainingSummary {
-            epochs: 1,
-            seconds: 1.0,
-            shapes: 4,
-            final_losses: LossSummary::default(),
-            validation_cd: None,
-            kept_epoch: 1,
-            seed: 7,
-        };
         let defaults = RestoreDefaults {
             join_skin_depth: depth,
             ..RestoreDefaults::default()
         };
-        ModelFile::new(trained_tiny().0.clone(), "mug", 1.0, training)
+        ModelFile::new(trained_tiny().0.clone(), "mug", 1.0, summary(7, 4))
             .with_restore_defaults(defaults)
             .unwrap()
             .save(dir.join(name))
@@ -839,21 +830,13 @@ mod tests {
 
     #[test]
     fn a_large_break_restore_takes_the_large_break_files_own_skin_cut() {
-        let dir =
-            std::env::temp_dir().join(format!("shapemend-large-joins-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = temp_dir("large-break-joins");
         save(&dir, "mug.smm", Some(0.15));
         save(&dir, "mug-large.smm", None);
         let ours = dir.join("{class}.smm").display().to_string();
         let large = dir.join("{class}-large.smm").display().to_string();
         let options = RestoreOptions::default();
-        let explicit = RestoreOptions {
-            join: JoinConfig {
-                skin_depth: SkinDepth::Depth(0.05),
-                ..options.join
-            },
-            ..options.clone()
-        };
+        let explicit = with_skin_depth(&options, 0.05);
         let mut methods = EvalMethod::standard(None, None, Some(&ours), &options);
         methods.extend(EvalMethod::ours_variant(
             "skin 0.05",

@@ -17,14 +17,16 @@ use shapemend::restore::join::{JoinConfig, SkinDepth};
 use shapemend::train::test_support::{sphere_shapes, tiny_config, trained_tiny};
 use shapemend::train::{TrainHooks, train};
 
-fn temp_dir(tag: &str) -> PathBuf {
+/// A fresh, empty folder for one test.
+pub(super) fn temp_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("shapemend-eval-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
 
-fn summary(seed: u64, shapes: usize) -> TrainingSummary {
+/// The training summary of a test model trained on `shapes` shapes from `seed`.
+pub(super) fn summary(seed: u64, shapes: usize) -> TrainingSummary {
     TrainingSummary {
         epochs: 150,
         seconds: 1.0,
@@ -61,6 +63,17 @@ fn save_tiny_baseline(dir: &Path, class: &str) -> PathBuf {
         .save(&path)
         .unwrap();
     path
+}
+
+/// `options` with the join's skin cut at `depth` (a join variant's settings).
+pub(super) fn with_skin_depth(options: &RestoreOptions, depth: f32) -> RestoreOptions {
+    RestoreOptions {
+        join: JoinConfig {
+            skin_depth: SkinDepth::Depth(depth),
+            ..options.join
+        },
+        ..options.clone()
+    }
 }
 
 fn quick_config() -> EvalConfig {
@@ -347,13 +360,7 @@ fn a_join_variant_shares_the_fit_and_the_test_time_training_of_ours() {
         .display()
         .to_string();
     let options = quick_options();
-    let variant = RestoreOptions {
-        join: JoinConfig {
-            skin_depth: SkinDepth::Depth(0.05),
-            ..options.join
-        },
-        ..options.clone()
-    };
+    let variant = with_skin_depth(&options, 0.05);
     let mut methods = EvalMethod::standard(None, None, Some(&ours), &options);
     methods.extend(EvalMethod::ours_variant("skin 0.05", Some(&ours), &variant));
     let (mut fits, mut trainings) = (Vec::new(), 0);
