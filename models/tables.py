@@ -6,7 +6,8 @@
 Prints, per data set of the file, CD x1e-4 at 30k points (mean / median over objects) of the
 complete shape (C) and the restoration (R) for the DeepSDF-style baseline, DeepMend, ours w/o
 and w/ TTT (a method a class has no model for shows "– (n)"), and how often
-TTT lowered R (at 2000 points, as eval.md counts it); with --variant, the same two rows of ours under that label suffix beside them, and
+TTT lowered R (at 2000 points, as eval.md counts it, and at 30k, where a near tie is resolved);
+with --variant, the same two rows of ours under that label suffix beside them, and
 the join metrics of every ours method; where the file has the complete_beyond_domain column, which
 objects the model frame holds and C over those. Failed or skipped rows are counted, never averaged.
 """
@@ -50,7 +51,7 @@ def main():
         print(f"\n{dataset}: CD x1e-4 at 30k points, mean / median (failed restores in parentheses)\n")
         header = ["class", "objects"]
         header += [f"C {m}" for m in methods] + [f"R {m}" for m in methods]
-        header += ["TTT better on R"]
+        header += ["TTT better on R (2000 / 30k points)"]
         if args.variant:
             header += ["skin better on R w/ TTT"]
         print("| " + " | ".join(header) + " |")
@@ -70,13 +71,15 @@ def main():
                     cells.append(mean_median(values) + (f" ({failed})" if failed else ""))
 
             def better(a, b):
-                wins = total = 0
+                wins = wins_dense = total = 0
                 for k in keys:
                     ra, rb = by[k].get(a), by[k].get(b)
                     if ra and rb and ra["status"] == rb["status"] == "ok":
                         total += 1
                         wins += float(ra["cd_restoration_e4"]) < float(rb["cd_restoration_e4"])
-                return f"{wins} of {total}"
+                        wins_dense += (float(ra["cd_restoration_dense_e4"])
+                                       < float(rb["cd_restoration_dense_e4"]))
+                return f"{wins} / {wins_dense} of {total}"
 
             cells.append(better(WITH, WITHOUT))
             if args.variant:

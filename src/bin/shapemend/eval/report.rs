@@ -487,13 +487,16 @@ impl EvalReport {
     }
 
     /// Per pair of methods that ran on the same objects, on how many objects the later one's
-    /// restoration CD is lower than the earlier one's (e.g. w/ TTT against w/o).
+    /// restoration CD is lower than the earlier one's (e.g. w/ TTT against w/o), at the table's
+    /// sample count and at the dense one (where a near tie can fall either way at 2000 points).
     fn markdown_pairs(&self, out: &mut String, dataset: EvalDataset) {
         let labels = self.method_labels();
+        let (samples, dense_samples) = (self.config.table_samples, self.config.dense_samples);
         let mut lines = Vec::new();
         for (i, first) in labels.iter().enumerate() {
             for second in &labels[i + 1..] {
                 let mut better = 0;
+                let mut better_dense = 0;
                 let mut compared = 0;
                 for a in self.rows_of(dataset, None, Some(first)) {
                     let b = self
@@ -505,12 +508,16 @@ impl EvalReport {
                     };
                     compared += 1;
                     better += usize::from(rb.chamfer < ra.chamfer);
+                    better_dense += usize::from(rb.chamfer_dense < ra.chamfer_dense);
                 }
                 if compared > 0 {
+                    let share = |n: usize| 100.0 * n as f64 / compared as f64;
                     lines.push(format!(
                         "- {second} has a lower restoration CD than {first} on {better} of \
-                         {compared} objects ({:.0} %)",
-                        100.0 * better as f64 / compared as f64
+                         {compared} objects ({:.0} %) at {samples} points, on {better_dense} \
+                         ({:.0} %) at {dense_samples}",
+                        share(better),
+                        share(better_dense)
                     ));
                 }
             }
