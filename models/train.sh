@@ -11,6 +11,9 @@
 #                                            vase and chair would take their 0.05 skin cut, the
 #                                            cup none; `table` makes the rejected large table)
 #   PRESET=cpu-wide OUT=target/train bash models/train.sh mug   a preset comparison (not shipped)
+#   THREADS=2 LANES=1 bash models/train.sh cup   the shipped cup (stop 23): one class on both cores,
+#                                            439 s (the two threads sum in another order, so the
+#                                            run differs from a one-thread run of the same recipe)
 # Recipe (models/README.md; `shapemend train`'s defaults, TrainRecipe::SHIPPED): 256 procedural
 # shapes per class with Dataset-1 fractures, 30k labelled samples each, 8 shapes x 1024 points
 # per step, Adam 1e-3 / 2e-3 halved every 40 epochs, 125 epochs (4000 steps, 33M labelled
@@ -28,6 +31,7 @@ kind=${KIND:-shipped}
 preset=${PRESET:-cpu}
 out=${OUT:-models}
 lanes=${LANES:-2}
+threads=${THREADS:-1}
 case "$kind" in
   shipped) extra=(); prefix="${PRESET:+$PRESET-}" ;;
   baseline) extra=(--no-break); prefix="baseline-${PRESET:+$PRESET-}" ;;
@@ -69,7 +73,7 @@ train_one() {
   # The recipe is `shapemend train`'s defaults (TrainRecipe::SHIPPED in src/train/recipe.rs).
   # shellcheck disable=SC2046
   "$bin" train --class "$class" --preset "$preset" "${extra[@]}" $(class_flags "$class") \
-    --checkpoint "target/train/$prefix$class$suffix.ckpt" --checkpoint-every 10 --threads 1 "${resume[@]}" \
+    --checkpoint "target/train/$prefix$class$suffix.ckpt" --checkpoint-every 10 --threads "$threads" "${resume[@]}" \
     --out "$out/$prefix$class$suffix.smm" > "target/train/$prefix$class$suffix.log" 2>&1
 }
 running=0

@@ -26,16 +26,19 @@ SOURCES = {
         ("stop21/bottle-large-break-dataset1/eval.csv", OURS),
         ("stop21/cup/eval.csv", lambda row: row["dataset"] == "dataset1"),
         ("stop22/cup-large-break/eval.csv", lambda row: row["dataset"] == "dataset1" and OURS(row)),
+        ("stop23/cup-2-threads-proc/eval.csv", lambda row: row["dataset"] == "dataset1" and OURS(row)),
     ],
     "dataset2.csv": [
         ("stop20/dataset2/shipped.csv", ALL),
         ("stop21/bottle-large-break-dataset2/eval.csv", OURS),
         ("stop21/cup/eval.csv", lambda row: row["dataset"] == "dataset2"),
         ("stop22/cup-large-break/eval.csv", lambda row: row["dataset"] == "dataset2" and OURS(row)),
+        ("stop23/cup-2-threads-proc/eval.csv", lambda row: row["dataset"] == "dataset2" and OURS(row)),
     ],
     "real.csv": [
         ("stop21/real-shipped.csv", ALL),
         ("stop22/real-cups-large-break/eval.csv", OURS),
+        ("stop23/cup-2-threads-real/eval.csv", OURS),
     ],
 }
 KEY = ("dataset", "class", "object", "method")
