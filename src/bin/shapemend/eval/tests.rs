@@ -316,6 +316,15 @@ fn an_evaluation_runs_every_method_and_writes_tables_csv_and_curves() {
             "{needle:?} missing from\n{markdown}"
         );
     }
+    // TTT's wins are counted at both sample counts, in one line per pair of methods.
+    assert!(
+        markdown.lines().any(|l| l
+            .starts_with("- ours w/ TTT has a lower restoration CD than ours w/o TTT on ")
+            && l.contains(" of 1 objects (")
+            && l.contains("%) at 2000 points, on ")
+            && l.ends_with("%) at 12000")),
+        "no pair line with both counts in\n{markdown}"
+    );
     let floor_cell = format!("{:.2}", one.floors.unwrap().complete * 1e4);
     assert!(markdown.contains(&format!(
         "| mug | ground truth | 1 | {floor_cell} | {floor_cell} |"
