@@ -138,6 +138,13 @@
 #define SHAPEMEND_OPT_INFER_STARTS 12
 
 /*
+ Integer option (extension): 1 (default) takes test-time training's pseudo-restoration labels
+ from the fitted joined restoration (mesh input with the join on); 0 from the fitted
+ completion minus F, as the reference does.
+ */
+#define SHAPEMEND_OPT_TTT_JOINED_LABELS 13
+
+/*
  Float option: weight α of the pseudo-label term of test-time training (finite, >= 0).
  */
 #define SHAPEMEND_OPT_TTT_ALPHA 100
@@ -193,7 +200,7 @@
 /*
  ABI minor version: grows when functions, keys or codes are added.
  */
-#define SHAPEMEND_ABI_VERSION_MINOR 4
+#define SHAPEMEND_ABI_VERSION_MINOR 5
 
 /*
  `(major << 16) | minor` of the header the host compiled against.
@@ -473,7 +480,7 @@ void shapemend_model_free(struct shapemend_model *m);
 shapemend_status shapemend_options_new(struct shapemend_options **out);
 
 /*
- Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `_INFER_STARTS`); a float key, an
+ Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `_TTT_JOINED_LABELS`); a float key, an
  unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT`, nothing changed.
  */
 shapemend_status shapemend_options_set_int(struct shapemend_options *o, uint32_t key, int64_t value);

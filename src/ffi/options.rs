@@ -49,6 +49,10 @@ pub const SHAPEMEND_OPT_TTT_EARLY_STOP: u32 = 11;
 /// fit's iterations and the one with the lowest fit loss runs on; 0 (default) follows the model
 /// file's recommendation for its class (1 without one).
 pub const SHAPEMEND_OPT_INFER_STARTS: u32 = 12;
+/// Integer option (extension): 1 (default) takes test-time training's pseudo-restoration labels
+/// from the fitted joined restoration (mesh input with the join on); 0 from the fitted
+/// completion minus F, as the reference does.
+pub const SHAPEMEND_OPT_TTT_JOINED_LABELS: u32 = 13;
 /// Float option: weight α of the pseudo-label term of test-time training (finite, >= 0).
 pub const SHAPEMEND_OPT_TTT_ALPHA: u32 = 100;
 /// Float option: offset of the restoration surface in caller units; negative shrinks it so a
@@ -130,6 +134,9 @@ impl shapemend_options {
             SHAPEMEND_OPT_KEEP_ALL_PIECES => o.keep_all_pieces = switch("KEEP_ALL_PIECES", value)?,
             SHAPEMEND_OPT_TTT_EARLY_STOP => o.ttt_early_stop = switch("TTT_EARLY_STOP", value)?,
             SHAPEMEND_OPT_INFER_STARTS => o.infer_starts = count("INFER_STARTS", value)?,
+            SHAPEMEND_OPT_TTT_JOINED_LABELS => {
+                o.ttt_joined_labels = switch("TTT_JOINED_LABELS", value)?
+            }
             key if float_key(key) => {
                 return Err(FfiError::invalid(format!(
                     "option {key} takes a float: use shapemend_options_set_float"
@@ -192,7 +199,7 @@ impl shapemend_options {
 }
 
 fn int_key(key: u32) -> bool {
-    (SHAPEMEND_OPT_THREADS..=SHAPEMEND_OPT_INFER_STARTS).contains(&key)
+    (SHAPEMEND_OPT_THREADS..=SHAPEMEND_OPT_TTT_JOINED_LABELS).contains(&key)
 }
 
 fn float_key(key: u32) -> bool {
@@ -213,7 +220,7 @@ pub unsafe extern "C" fn shapemend_options_new(
     })
 }
 
-/// Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `_INFER_STARTS`); a float key, an
+/// Sets an integer option (`SHAPEMEND_OPT_THREADS` .. `_TTT_JOINED_LABELS`); a float key, an
 /// unknown key or a value out of range is `SHAPEMEND_ERR_INVALID_ARGUMENT`, nothing changed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn shapemend_options_set_int(
@@ -299,6 +306,7 @@ mod tests {
             (SHAPEMEND_OPT_KEEP_ALL_PIECES, 1),
             (SHAPEMEND_OPT_TTT_EARLY_STOP, 0),
             (SHAPEMEND_OPT_INFER_STARTS, 2),
+            (SHAPEMEND_OPT_TTT_JOINED_LABELS, 0),
         ] {
             assert_eq!(set_int(key, value), SHAPEMEND_OK, "key {key}");
         }
@@ -332,6 +340,7 @@ mod tests {
             },
             keep_all_pieces: true,
             ttt_early_stop: false,
+            ttt_joined_labels: false,
             infer_starts: 2,
             // Not an option: the model's frame, set when a job is made.
             frame_side: 1.0,
@@ -373,7 +382,8 @@ mod tests {
             (SHAPEMEND_OPT_TTT_EARLY_STOP, 3),
             (SHAPEMEND_OPT_INFER_STARTS, -1),
             (SHAPEMEND_OPT_INFER_STARTS, MAX_INFER_STARTS as i64 + 1),
-            (13, 1),
+            (SHAPEMEND_OPT_TTT_JOINED_LABELS, 2),
+            (14, 1),
             (99, 1),
             (u32::MAX, 1),
         ] {

@@ -5,7 +5,7 @@ use std::ffi::c_char;
 /// ABI major version: changes only with incompatible changes to the C API.
 pub const SHAPEMEND_ABI_VERSION_MAJOR: u32 = 0;
 /// ABI minor version: grows when functions, keys or codes are added.
-pub const SHAPEMEND_ABI_VERSION_MINOR: u32 = 4;
+pub const SHAPEMEND_ABI_VERSION_MINOR: u32 = 5;
 /// `(major << 16) | minor` of the header the host compiled against.
 pub const SHAPEMEND_ABI_VERSION: u32 =
     (SHAPEMEND_ABI_VERSION_MAJOR << 16) | SHAPEMEND_ABI_VERSION_MINOR;

@@ -457,11 +457,23 @@ impl<'m> RestoreJob<'m> {
             ..defaults
         };
         let started = Instant::now();
+        let labels = match &input.fractured {
+            Some(fractured) if self.options.join_fracture && self.options.ttt_joined_labels => {
+                Some(joined_restoration_labels(
+                    evaluator,
+                    fractured,
+                    self.options.join,
+                    &input.observed,
+                )?)
+            }
+            _ => None,
+        };
         let result = test_time_train_engine(
             &self.model,
             fitted,
             &input.observed,
             &config,
+            labels.as_deref(),
             &mut optimiser_callback(Stage::Ttt, &self.cancel, progress),
         );
         self.timings.ttt = started.elapsed();
@@ -602,6 +614,42 @@ impl<'m> RestoreJob<'m> {
         timings.extract = started.elapsed();
         result
     }
+}
+
+/// The fitted state's joined restoration at the observed points: TTT's pseudo-restoration
+/// labels when F is a mesh. Ĉ ∧ ¬F alone labels Ĉ's overshoot over F's skin as restoration,
+/// and TTT then thickens it: on examples/cup a 0.15-deep layer over the bowl's floor turned the
+/// floor into fracture face and the restoration gained a disc there (models/README.md).
+fn joined_restoration_labels(
+    evaluator: &mut Engine,
+    fractured: &Arc<WindingNumber>,
+    join: JoinConfig,
+    observed: &ObservedSamples,
+) -> Result<Vec<bool>, JobError> {
+    let mut error = None;
+    let mut networks = |points: &[Vec3]| match evaluator.complete_and_break(0, points) {
+        Ok(values) => values,
+        Err(e) => {
+            error.get_or_insert(e);
+            (vec![f32::NAN; points.len()], vec![f32::NAN; points.len()])
+        }
+    };
+    let join = FractureJoin::new(Arc::clone(fractured), join, &mut networks);
+    // Points inside F are never restoration: only the others are evaluated.
+    let outside: Vec<usize> = (0..observed.points.len())
+        .filter(|&i| !observed.fractured[i])
+        .collect();
+    let points: Vec<Vec3> = outside.iter().map(|&i| observed.points[i].into()).collect();
+    let (complete, break_) = networks(&points);
+    if let Some(error) = error {
+        return Err(JobError::Optimise(error.into()));
+    }
+    let joined = join.restoration_occupancy_outside_f(&points, &complete, &break_);
+    let mut labels = vec![false; observed.points.len()];
+    for (&i, &r) in outside.iter().zip(&joined) {
+        labels[i] = r > 0.5;
+    }
+    Ok(labels)
 }
 
 /// Runs `work` on a pool of `threads` workers (rayon's global pool for 0).
@@ -959,6 +1007,41 @@ mod tests {
         job.ttt(&mut keep_going).unwrap();
         let after = score(&mut job);
         assert!(after < before, "CD(R) after TTT {after} vs before {before}");
+    }
+
+    #[test]
+    fn ttt_labels_from_the_join_are_the_completion_outside_f_less_the_skin_overshoot() {
+        let (model, _) = trained_tiny();
+        let mut job = RestoreJob::new(model, quick_options());
+        job.set_fractured_mesh(&caller_broken_sphere()).unwrap();
+        job.infer(&mut keep_going).unwrap();
+        let join = job.options.join;
+        let State::Inferred {
+            input, evaluator, ..
+        } = &mut job.state
+        else {
+            panic!("infer leaves the job inferred");
+        };
+        let fractured = input.fractured.clone().expect("mesh input keeps F");
+        let joined =
+            joined_restoration_labels(evaluator, &fractured, join, &input.observed).unwrap();
+        let points: Vec<Vec3> = input.observed.points.iter().map(|&p| p.into()).collect();
+        let complete = evaluator.occupancy(0, &points, Part::Complete).unwrap();
+        let mut completion_count = 0;
+        for ((&r, &c), &f) in joined.iter().zip(&complete).zip(&input.observed.fractured) {
+            assert!(
+                !(r && (f || c <= 0.5)),
+                "a joined label inside F or outside Ĉ"
+            );
+            completion_count += usize::from(c > 0.5 && !f);
+        }
+        let joined_count = joined.iter().filter(|&&r| r).count();
+        // The cap is missing, so the join labels restoration; Ĉ's skin overshoot it leaves out.
+        assert!(joined_count > 0, "no restoration labels");
+        assert!(
+            joined_count < completion_count,
+            "{joined_count} joined labels, {completion_count} of Ĉ outside F"
+        );
     }
 
     #[test]

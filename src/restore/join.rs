@@ -258,6 +258,28 @@ impl FractureJoin {
         complete: &[f32],
         break_: &[f32],
     ) -> Vec<f32> {
+        self.occupancy_at(points, complete, break_, None)
+    }
+
+    /// [`Self::restoration_occupancy`] at points the caller knows to lie outside F (F's own
+    /// labelled samples), without their inside tests.
+    pub fn restoration_occupancy_outside_f(
+        &self,
+        points: &[Vec3],
+        complete: &[f32],
+        break_: &[f32],
+    ) -> Vec<f32> {
+        self.occupancy_at(points, complete, break_, Some(false))
+    }
+
+    /// The joined field; `known_inside` replaces every point's inside test of F when given.
+    fn occupancy_at(
+        &self,
+        points: &[Vec3],
+        complete: &[f32],
+        break_: &[f32],
+        known_inside: Option<bool>,
+    ) -> Vec<f32> {
         assert_eq!(points.len(), complete.len(), "one o_C per point");
         assert_eq!(points.len(), break_.len(), "one o_B per point");
         let ramp = |distance: f32| (0.5 + distance / (2.0 * self.config.ramp)).clamp(0.0, 1.0);
@@ -277,7 +299,7 @@ impl FractureJoin {
                 if !distance.is_finite() {
                     return c;
                 }
-                if self.fractured.is_inside(p) {
+                if known_inside.unwrap_or_else(|| self.fractured.is_inside(p)) {
                     return c.min(ramp(-distance));
                 }
                 let mut value = c.min(ramp(distance));
@@ -506,6 +528,14 @@ mod tests {
         assert!(values[2] < 0.5, "{values:?}");
         assert!(values[3] < 0.5, "{values:?}");
         assert!(values[4] < 0.5, "{values:?}");
+        // Told that the points outside F lie outside it, the join gives the same field there.
+        let outside = [points[0], points[1], points[3], points[4]];
+        let told = join.restoration_occupancy_outside_f(
+            &outside,
+            &[complete[0], complete[1], complete[3], complete[4]],
+            &[0.0; 4],
+        );
+        assert_eq!(told, [values[0], values[1], values[3], values[4]]);
     }
 
     #[test]

@@ -82,6 +82,10 @@ pub struct RestoreOptions {
     /// Stop test-time training when the loss on held-back observed points stops falling and
     /// keep its best state ([`super::ttt`]); off runs every step and keeps the last.
     pub ttt_early_stop: bool,
+    /// With a fractured mesh and the join on, take test-time training's pseudo-restoration
+    /// labels from the fitted state's joined restoration (Ĉ \ F without the overshoot over F's
+    /// skin) instead of Ĉ ∧ ¬F, so that TTT does not train that overshoot into restoration.
+    pub ttt_joined_labels: bool,
     /// Starts of the latent fit ([`FitConfig::starts`]): each runs a third of
     /// `infer_iterations` and the one with the lowest fit loss runs on; 1 is the reference's
     /// single start. [`INFER_STARTS_FROM_MODEL`] (0, the default) takes the model file's
@@ -154,6 +158,7 @@ impl RestoreOptions {
             join: JoinConfig::default(),
             keep_all_pieces: false,
             ttt_early_stop: true,
+            ttt_joined_labels: true,
             infer_starts: fit.starts,
             frame_side: NORMALIZED_LONGEST_SIDE,
         }

@@ -3,7 +3,9 @@
 //!
 //! Pseudo-labels are fixed once at the start from the latent fit: Ĉ = (o_C > 0.5) at the
 //! observed sample points (the reference extracts the o_C = 0.5 mesh and tests its inside; the
-//! threshold at the points is the same set without the meshing step), and R̂ = Ĉ ∧ ¬F. Then every
+//! threshold at the points is the same set without the meshing step), and R̂ = Ĉ ∧ ¬F, or the
+//! caller's own R̂ (the job passes its join's restoration, so that Ĉ's overshoot over F's skin is
+//! not trained as restoration: [`test_time_train_engine`]). Then every
 //! weight and both codes are trained with dropout on against
 //! `BCE(ô_F, F) + α·BCE(ô_R, R̂) + 1e-10·(−log mean ô_R)`, by Adam with a linear warm-up to the
 //! peak rate over the first tenth of the steps and a cosine from 4e-3 down to 1e-3 after it.
@@ -277,17 +279,22 @@ pub fn test_time_train(
     config: &TttConfig,
     progress: &mut dyn FnMut(usize, usize, f32) -> bool,
 ) -> Result<(ShapeDecoder, Latents), OptimiseError> {
-    let engine = test_time_train_engine(model, latents, observed, config, progress)?;
+    let engine = test_time_train_engine(model, latents, observed, config, None, progress)?;
     Ok((engine.decoder()?, engine.latents_of(0)))
 }
 
 /// [`test_time_train`], returning the engine that holds the result (code row 0), so that a
 /// restore extracts from the networks it trained without converting them.
+///
+/// `restoration_labels` (one per observed point) replaces the pseudo-restoration R̂ = Ĉ ∧ ¬F
+/// of the fitted codes, for a caller that knows better where the restoration lies (the job's
+/// join, [`crate::restore::job`]); labels inside F are ignored (R̂ is false there).
 pub fn test_time_train_engine(
     model: &ShapeDecoder,
     latents: &Latents,
     observed: &ObservedSamples,
     config: &TttConfig,
+    restoration_labels: Option<&[bool]>,
     progress: &mut dyn FnMut(usize, usize, f32) -> bool,
 ) -> Result<Engine, OptimiseError> {
     if model.break_.is_none() {
@@ -299,6 +306,15 @@ pub fn test_time_train_engine(
         ));
     }
     let (inside, outside) = observed.split()?;
+    if let Some(labels) = restoration_labels
+        && labels.len() != observed.points.len()
+    {
+        return Err(OptimiseError::InvalidSamples(format!(
+            "{} restoration labels for {} points",
+            labels.len(),
+            observed.points.len()
+        )));
+    }
     latents.check(&model.config())?;
     let sides = Sides {
         observed,
@@ -311,10 +327,18 @@ pub fn test_time_train_engine(
         config.kernel,
         GradientScope::All,
     )?;
-    let points: Vec<Vec3> = observed.points.iter().map(|&p| p.into()).collect();
-    let complete = engine.occupancy(0, &points, Part::Complete)?;
-    drop(points);
-    let pseudo = label_pseudo_restoration(&complete, observed, config.complete_threshold);
+    let pseudo = match restoration_labels {
+        Some(labels) => labels
+            .iter()
+            .zip(&observed.fractured)
+            .map(|(&r, &f)| r && !f)
+            .collect(),
+        None => {
+            let points: Vec<Vec3> = observed.points.iter().map(|&p| p.into()).collect();
+            let complete = engine.occupancy(0, &points, Part::Complete)?;
+            label_pseudo_restoration(&complete, observed, config.complete_threshold)
+        }
+    };
     let (train_inside, train_outside, held_out) = HeldOut::split(sides, &pseudo, config);
     let sides = Sides {
         observed,
@@ -500,6 +524,23 @@ mod tests {
             ),
             Err(OptimiseError::Model(DecoderError::NoBreakNetwork(_)))
         ));
+    }
+
+    #[test]
+    fn given_restoration_labels_need_one_per_point() {
+        let (model, _) = trained_tiny();
+        let observed = observed_sphere();
+        let fitted = fit_latents(model, &observed, &quick_fit(), &mut |_, _, _| true).unwrap();
+        let labels = vec![false; observed.points.len() - 1];
+        let result = test_time_train_engine(
+            model,
+            &fitted,
+            &observed,
+            &quick_ttt(),
+            Some(&labels),
+            &mut |_, _, _| true,
+        );
+        assert!(matches!(result, Err(OptimiseError::InvalidSamples(_))));
     }
 
     #[test]

@@ -369,6 +369,10 @@ enum Command {
         /// samples stops falling.
         #[arg(long)]
         no_ttt_stop: bool,
+        /// Label test-time training's pseudo-restoration as the fitted completion minus F
+        /// (the reference's R̂) instead of the fitted joined restoration.
+        #[arg(long)]
+        ttt_completion_labels: bool,
         /// A model trained for large breaks in a larger frame (models/bottle-large.smm,
         /// models/cup-large.smm): when the restore with --model predicts a shape that reaches
         /// the edge of its frame, restore again with this one and write its parts instead.
@@ -762,6 +766,7 @@ fn run(command: Command) -> CliResult {
             join_sliver,
             join_skin_depth,
             no_ttt_stop,
+            ttt_completion_labels,
             large_break_model,
         } => {
             let defaults = if reference {
@@ -793,6 +798,7 @@ fn run(command: Command) -> CliResult {
                     ..JoinConfig::default()
                 },
                 ttt_early_stop: !no_ttt_stop,
+                ttt_joined_labels: !ttt_completion_labels,
                 ..defaults
             };
             restore(
