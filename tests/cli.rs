@@ -135,6 +135,25 @@ fn bad_input_gives_a_message_not_a_crash() {
         stderr.contains("grid_resolution must be between 8"),
         "{stderr}"
     );
+    // The evaluation checks its TTT settings the same way, before any model is read.
+    let out = Command::new(env!("CARGO_BIN_EXE_shapemend"))
+        .args([
+            "eval",
+            "--classes",
+            "mug",
+            "--objects",
+            "1",
+            "--ttt-alpha=-1",
+        ])
+        .args(["--model", s(&dir.join("absent.smm")), "--out", s(&dir)])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("ttt_alpha must be finite and not negative"),
+        "{stderr}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

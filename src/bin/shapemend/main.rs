@@ -410,6 +410,16 @@ enum Command {
         /// Test-time-training steps (default: the interactive setting).
         #[arg(long)]
         ttt_iterations: Option<usize>,
+        /// Weight α of test-time training's pseudo-label term (default: the interactive setting).
+        #[arg(long)]
+        ttt_alpha: Option<f32>,
+        /// Peak test-time-training rate (default: the interactive setting).
+        #[arg(long)]
+        ttt_learning_rate: Option<f64>,
+        /// Label test-time training's pseudo-restoration as the fitted completion minus F
+        /// instead of the fitted joined restoration (see `restore --ttt-completion-labels`).
+        #[arg(long)]
+        ttt_completion_labels: bool,
         /// Marching-cubes nodes per axis.
         #[arg(long)]
         resolution: Option<usize>,
@@ -821,6 +831,9 @@ fn run(command: Command) -> CliResult {
             iterations,
             starts,
             ttt_iterations,
+            ttt_alpha,
+            ttt_learning_rate,
+            ttt_completion_labels,
             resolution,
             seed,
             manifest,
@@ -864,6 +877,9 @@ fn run(command: Command) -> CliResult {
                 infer_iterations: iterations.unwrap_or(defaults.infer_iterations),
                 infer_starts: starts.unwrap_or(defaults.infer_starts),
                 ttt_iterations: ttt_iterations.unwrap_or(defaults.ttt_iterations),
+                ttt_alpha: ttt_alpha.unwrap_or(defaults.ttt_alpha),
+                ttt_learning_rate: ttt_learning_rate.unwrap_or(defaults.ttt_learning_rate),
+                ttt_joined_labels: !ttt_completion_labels,
                 grid_resolution: resolution.unwrap_or(defaults.grid_resolution),
                 join_fracture: !no_join,
                 join: JoinConfig {
