@@ -6,6 +6,7 @@
 //! and the C API are thin wrappers around this type, which is why its states, errors, stages and
 //! cancellation mirror the C API's (docs/C_API.md).
 
+use std::cell::RefCell;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -29,7 +30,7 @@ use crate::geometry::transform::MODEL_DOMAIN_HALF_EXTENT;
 use crate::geometry::winding::WindingNumber;
 use crate::geometry::{Aabb, Mesh, Occupancy, Similarity};
 use crate::model::decoder::ShapeDecoder;
-use crate::model::engine::Engine;
+use crate::model::engine::{Engine, EngineError};
 use crate::model::fused::GradientScope;
 
 /// Share of the mesh samples drawn uniformly in the model domain; the rest lie near the surface.
@@ -541,7 +542,7 @@ impl<'m> RestoreJob<'m> {
         let result = (|| {
             // The evaluator cannot return an error: keep the first one and hand back NaN, which
             // makes the extraction stop, then report the kept error instead.
-            let model_error = std::cell::RefCell::new(None);
+            let model_error = RefCell::new(None);
             // o_C and o_B (the part's occupancy in the first slot when `part` is not the
             // join's pair): one forward pass on the fused kernel.
             let mut network = |points: &[Vec3], part: Option<Part>| {
@@ -550,12 +551,8 @@ impl<'m> RestoreJob<'m> {
                     Some(part) => engine
                         .occupancy(0, points, part)
                         .map(|values| (values, Vec::new())),
-                }
-                .map_err(OptimiseError::from);
-                values.unwrap_or_else(|error| {
-                    model_error.borrow_mut().get_or_insert(error);
-                    (vec![f32::NAN; points.len()], vec![f32::NAN; points.len()])
-                })
+                };
+                values_or_nan(values, points.len(), &model_error)
             };
             let join = match (&input.fractured, part) {
                 (Some(fractured), Part::Restoration) if options.join_fracture => {
@@ -616,6 +613,20 @@ impl<'m> RestoreJob<'m> {
     }
 }
 
+/// The networks' `values` at `count` points, or NaN at every point after keeping the first
+/// error in `error`: the join's classification and the extraction take plain closures, and NaN
+/// stops an extraction, after which the caller reports the kept error.
+fn values_or_nan(
+    values: Result<(Vec<f32>, Vec<f32>), EngineError>,
+    count: usize,
+    error: &RefCell<Option<OptimiseError>>,
+) -> (Vec<f32>, Vec<f32>) {
+    values.unwrap_or_else(|e| {
+        error.borrow_mut().get_or_insert(e.into());
+        (vec![f32::NAN; count], vec![f32::NAN; count])
+    })
+}
+
 /// The fitted state's joined restoration at the observed points: TTT's pseudo-restoration
 /// labels when F is a mesh. Ĉ ∧ ¬F alone labels Ĉ's overshoot over F's skin as restoration,
 /// and TTT then thickens it: on examples/cup a 0.15-deep layer over the bowl's floor turned the
@@ -626,13 +637,13 @@ fn joined_restoration_labels(
     join: JoinConfig,
     observed: &ObservedSamples,
 ) -> Result<Vec<bool>, JobError> {
-    let mut error = None;
-    let mut networks = |points: &[Vec3]| match evaluator.complete_and_break(0, points) {
-        Ok(values) => values,
-        Err(e) => {
-            error.get_or_insert(e);
-            (vec![f32::NAN; points.len()], vec![f32::NAN; points.len()])
-        }
+    let error = RefCell::new(None);
+    let mut networks = |points: &[Vec3]| {
+        values_or_nan(
+            evaluator.complete_and_break(0, points),
+            points.len(),
+            &error,
+        )
     };
     let join = FractureJoin::new(Arc::clone(fractured), join, &mut networks);
     // Points inside F are never restoration: only the others are evaluated.
@@ -641,8 +652,8 @@ fn joined_restoration_labels(
         .collect();
     let points: Vec<Vec3> = outside.iter().map(|&i| observed.points[i].into()).collect();
     let (complete, break_) = networks(&points);
-    if let Some(error) = error {
-        return Err(JobError::Optimise(error.into()));
+    if let Some(error) = error.into_inner() {
+        return Err(JobError::Optimise(error));
     }
     let joined = join.restoration_occupancy_outside_f(&points, &complete, &break_);
     let mut labels = vec![false; observed.points.len()];
