@@ -19,7 +19,7 @@ use super::extract::{
     largest_components, offset_solid_mesh, reaches_domain_edge,
 };
 use super::fit::{FitConfig, Latents, ObservedSamples, OptimiseError, Part, fit_latents_engine};
-use super::join::{FractureJoin, JoinConfig};
+use super::join::{FractureJoin, JoinConfig, NetworkOccupancies, TriangleSides};
 pub use super::options::{
     FAST_GRID_RESOLUTION, FAST_INFER_ITERATIONS, FAST_POINTS_PER_ITERATION, FAST_SAMPLE_COUNT,
     FAST_TTT_ITERATIONS, FAST_TTT_LEARNING_RATE, InvalidOptions, RestoreOptions,
@@ -135,6 +135,34 @@ struct Input {
     frame: Similarity,
     /// The fractured mesh's inside test in the model frame (mesh input only), for the join.
     fractured: Option<Arc<WindingNumber>>,
+    /// The sides of F's triangles, found by the first join and kept for the later ones.
+    triangle_sides: Option<Arc<TriangleSides>>,
+}
+
+impl Input {
+    /// The join of a restoration to F (mesh input only) with `config`, classifying F's
+    /// triangles with `networks`; their sides are found once per input and sliver.
+    fn join(
+        &mut self,
+        config: JoinConfig,
+        networks: &mut NetworkOccupancies<'_>,
+    ) -> Option<FractureJoin> {
+        let fractured = self.fractured.as_ref()?;
+        let sliver = config.sanitized().sliver;
+        let sides = match &self.triangle_sides {
+            Some(sides) if sides.sliver() == sliver => Arc::clone(sides),
+            _ => Arc::clone(
+                self.triangle_sides
+                    .insert(Arc::new(TriangleSides::new(fractured, sliver))),
+            ),
+        };
+        Some(FractureJoin::with_sides(
+            Arc::clone(fractured),
+            sides,
+            config,
+            networks,
+        ))
+    }
 }
 
 /// Where the job stands; each state keeps what the next calls need.
@@ -301,6 +329,7 @@ impl<'m> RestoreJob<'m> {
             observed,
             frame,
             fractured: Some(Arc::new(winding)),
+            triangle_sides: None,
         });
         self.timings.sampling = started.elapsed();
         Ok(())
@@ -359,6 +388,7 @@ impl<'m> RestoreJob<'m> {
             observed,
             frame,
             fractured: None,
+            triangle_sides: None,
         });
         self.timings.sampling = started.elapsed();
         Ok(())
@@ -458,16 +488,10 @@ impl<'m> RestoreJob<'m> {
             ..defaults
         };
         let started = Instant::now();
-        let labels = match &input.fractured {
-            Some(fractured) if self.options.join_fracture && self.options.ttt_joined_labels => {
-                Some(joined_restoration_labels(
-                    evaluator,
-                    fractured,
-                    self.options.join,
-                    &input.observed,
-                )?)
-            }
-            _ => None,
+        let labels = if self.options.join_fracture && self.options.ttt_joined_labels {
+            joined_restoration_labels(evaluator, input, self.options.join)?
+        } else {
+            None
         };
         let result = test_time_train_engine(
             &self.model,
@@ -554,15 +578,10 @@ impl<'m> RestoreJob<'m> {
                 };
                 values_or_nan(values, points.len(), &model_error)
             };
-            let join = match (&input.fractured, part) {
-                (Some(fractured), Part::Restoration) if options.join_fracture => {
-                    Some(FractureJoin::new(
-                        Arc::clone(fractured),
-                        options.join,
-                        &mut |points: &[Vec3]| network(points, None),
-                    ))
-                }
-                _ => None,
+            let join = if part == Part::Restoration && options.join_fracture {
+                input.join(options.join, &mut |points: &[Vec3]| network(points, None))
+            } else {
+                None
             };
             let mut evaluate = |points: &[Vec3]| match &join {
                 Some(join) => {
@@ -628,15 +647,14 @@ fn values_or_nan(
 }
 
 /// The fitted state's joined restoration at the observed points: TTT's pseudo-restoration
-/// labels when F is a mesh. Ĉ ∧ ¬F alone labels Ĉ's overshoot over F's skin as restoration,
+/// labels when F is a mesh (`None` for occupancy input). Ĉ ∧ ¬F alone labels Ĉ's overshoot over F's skin as restoration,
 /// and TTT then thickens it: on examples/cup a 0.15-deep layer over the bowl's floor turned the
 /// floor into fracture face and the restoration gained a disc there (models/README.md).
 fn joined_restoration_labels(
     evaluator: &mut Engine,
-    fractured: &Arc<WindingNumber>,
+    input: &mut Input,
     join: JoinConfig,
-    observed: &ObservedSamples,
-) -> Result<Vec<bool>, JobError> {
+) -> Result<Option<Vec<bool>>, JobError> {
     let error = RefCell::new(None);
     let mut networks = |points: &[Vec3]| {
         values_or_nan(
@@ -645,7 +663,10 @@ fn joined_restoration_labels(
             &error,
         )
     };
-    let join = FractureJoin::new(Arc::clone(fractured), join, &mut networks);
+    let Some(join) = input.join(join, &mut networks) else {
+        return Ok(None);
+    };
+    let observed = &input.observed;
     // Points inside F are never restoration: only the others are evaluated.
     let outside: Vec<usize> = (0..observed.points.len())
         .filter(|&i| !observed.fractured[i])
@@ -660,7 +681,7 @@ fn joined_restoration_labels(
     for (&i, &r) in outside.iter().zip(&joined) {
         labels[i] = r > 0.5;
     }
-    Ok(labels)
+    Ok(Some(labels))
 }
 
 /// Runs `work` on a pool of `threads` workers (rayon's global pool for 0).
@@ -1033,9 +1054,10 @@ mod tests {
         else {
             panic!("infer leaves the job inferred");
         };
-        let fractured = input.fractured.clone().expect("mesh input keeps F");
-        let joined =
-            joined_restoration_labels(evaluator, &fractured, join, &input.observed).unwrap();
+        let joined = joined_restoration_labels(evaluator, input, join)
+            .unwrap()
+            .expect("mesh input has a join");
+        assert!(input.triangle_sides.is_some(), "the sides are kept");
         let points: Vec<Vec3> = input.observed.points.iter().map(|&p| p.into()).collect();
         let complete = evaluator.occupancy(0, &points, Part::Complete).unwrap();
         let mut completion_count = 0;

@@ -150,39 +150,45 @@ pub struct FractureJoin {
     fractured: Arc<WindingNumber>,
     /// Per triangle of `fractured` (its own order): true on the fracture face.
     fracture_face: Vec<bool>,
-    /// Per triangle: its outward unit normal (zero for a degenerate triangle).
-    outward: Vec<Vec3>,
+    /// Per triangle: its centroid and outward unit normal.
+    sides: Arc<TriangleSides>,
     config: JoinConfig,
     /// The skin cut's depth (finite and positive), if it cuts.
     skin_depth: Option<f32>,
 }
 
-impl FractureJoin {
-    /// Classifies the triangles of `fractured` (model frame) with the networks' occupancies
-    /// (`networks`: model-frame points in, o_C and o_B out), probing each triangle's outer side
-    /// at `config.sliver`. Non-finite settings fall back to the defaults.
-    pub fn new(
-        fractured: Arc<WindingNumber>,
-        config: JoinConfig,
-        networks: &mut NetworkOccupancies<'_>,
-    ) -> Self {
-        let defaults = JoinConfig::default();
+impl JoinConfig {
+    /// These settings with every non-finite or non-positive distance replaced by its default,
+    /// and a non-finite break margin by none: what a [`FractureJoin`] uses.
+    pub fn sanitized(self) -> Self {
+        let defaults = Self::default();
         let positive = |v: f32, default: f32| if v.is_finite() && v > 0.0 { v } else { default };
-        let config = JoinConfig {
-            sliver: positive(config.sliver, defaults.sliver),
-            ramp: positive(config.ramp, defaults.ramp),
-            break_margin: config.break_margin.filter(|m| m.is_finite()),
-            skin_depth: config.skin_depth,
-        };
-        let skin_depth = config
-            .skin_depth
-            .depth()
-            .filter(|d| d.is_finite() && *d > 0.0);
-        let triangles = fractured.triangles();
-        // The outer side of a triangle is found by the inside test, not its winding order,
-        // because users' meshes are not always consistently oriented.
-        let side_step = 0.25 * config.sliver;
-        let normals: Vec<Option<(Vec3, Vec3)>> = triangles
+        Self {
+            sliver: positive(self.sliver, defaults.sliver),
+            ramp: positive(self.ramp, defaults.ramp),
+            break_margin: self.break_margin.filter(|m| m.is_finite()),
+            skin_depth: self.skin_depth,
+        }
+    }
+}
+
+/// Every triangle of F with its centroid and outward unit normal (`None` for a degenerate
+/// triangle). The outer side is found by F's inside test a quarter of the sliver off the
+/// triangle, not by its winding order, because users' meshes are not always consistently
+/// oriented. It depends on F and the sliver alone, so a job finds it once for its TTT labels
+/// and all its extractions (one inside test per triangle).
+#[derive(Debug, Clone)]
+pub struct TriangleSides {
+    sliver: f32,
+    sides: Vec<Option<(Vec3, Vec3)>>,
+}
+
+impl TriangleSides {
+    /// The sides of `fractured`'s triangles for a join whose (sanitized) sliver is `sliver`.
+    pub fn new(fractured: &WindingNumber, sliver: f32) -> Self {
+        let side_step = 0.25 * sliver;
+        let sides = fractured
+            .triangles()
             .par_iter()
             .with_min_len(MIN_POINTS_PER_TASK)
             .map(|&[a, b, c]| {
@@ -196,14 +202,62 @@ impl FractureJoin {
                 Some((centroid, outward))
             })
             .collect();
+        Self { sliver, sides }
+    }
+
+    /// The sliver these sides were found for.
+    pub fn sliver(&self) -> f32 {
+        self.sliver
+    }
+
+    /// The outward unit normal of `triangle` (zero for a degenerate one).
+    fn outward(&self, triangle: usize) -> Vec3 {
+        self.sides[triangle].map_or(Vec3::ZERO, |(_, outward)| outward)
+    }
+}
+
+impl FractureJoin {
+    /// Classifies the triangles of `fractured` (model frame) with the networks' occupancies
+    /// (`networks`: model-frame points in, o_C and o_B out), probing each triangle's outer side
+    /// at `config.sliver`. Non-finite settings fall back to the defaults.
+    pub fn new(
+        fractured: Arc<WindingNumber>,
+        config: JoinConfig,
+        networks: &mut NetworkOccupancies<'_>,
+    ) -> Self {
+        let sides = Arc::new(TriangleSides::new(&fractured, config.sanitized().sliver));
+        Self::with_sides(fractured, sides, config, networks)
+    }
+
+    /// [`FractureJoin::new`] with the triangles' sides found before ([`TriangleSides::new`] of
+    /// the same F); sides found for another sliver, or another mesh's, are found again.
+    pub fn with_sides(
+        fractured: Arc<WindingNumber>,
+        sides: Arc<TriangleSides>,
+        config: JoinConfig,
+        networks: &mut NetworkOccupancies<'_>,
+    ) -> Self {
+        let config = config.sanitized();
+        let sides =
+            if sides.sliver == config.sliver && sides.sides.len() == fractured.triangles().len() {
+                sides
+            } else {
+                Arc::new(TriangleSides::new(&fractured, config.sliver))
+            };
+        let skin_depth = config
+            .skin_depth
+            .depth()
+            .filter(|d| d.is_finite() && *d > 0.0);
         let probes_at = |depth: f32| -> Vec<Vec3> {
-            normals
+            sides
+                .sides
                 .iter()
                 .map(|n| n.map_or(Vec3::ZERO, |(c, out)| c + depth * out))
                 .collect()
         };
         let (complete, break_) = networks(&probes_at(config.sliver));
-        let mut fracture_face: Vec<bool> = normals
+        let mut fracture_face: Vec<bool> = sides
+            .sides
             .iter()
             .zip(complete.iter().zip(&break_))
             .map(|(n, (&c, &b))| {
@@ -217,16 +271,12 @@ impl FractureJoin {
                 .zip(&deep)
                 .map(|(&face, &c)| face && c >= 0.5)
                 .collect();
-            fracture_face = keep_near_deep_faces(&normals, &fracture_face, &reaches, depth);
+            fracture_face = keep_near_deep_faces(&sides.sides, &fracture_face, &reaches, depth);
         }
-        let outward = normals
-            .iter()
-            .map(|n| n.map_or(Vec3::ZERO, |(_, out)| out))
-            .collect();
         Self {
             fractured,
             fracture_face,
-            outward,
+            sides,
             config,
             skin_depth,
         }
@@ -306,7 +356,7 @@ impl FractureJoin {
                 if !self.fracture_face[triangle] {
                     value = value.min(ramp(distance - self.config.sliver));
                     if let Some(depth) = self.skin_depth {
-                        let along = (p - closest).dot(self.outward[triangle]);
+                        let along = (p - closest).dot(self.sides.outward(triangle));
                         if along >= SKIN_CONE_COS * distance {
                             value = value.min(ramp(distance - depth));
                         }
@@ -398,7 +448,7 @@ impl FractureJoin {
             .map(|(&p, _)| {
                 let (triangle, closest, distance) = self.fractured.closest_triangle(p);
                 let over = distance.is_finite()
-                    && (p - closest).dot(self.outward[triangle]) >= SKIN_CONE_COS * distance;
+                    && (p - closest).dot(self.sides.outward(triangle)) >= SKIN_CONE_COS * distance;
                 (1usize, usize::from(!over))
             })
             .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
@@ -536,6 +586,35 @@ mod tests {
             &[0.0; 4],
         );
         assert_eq!(told, [values[0], values[1], values[3], values[4]]);
+    }
+
+    #[test]
+    fn sides_found_before_give_the_same_join_and_another_sliver_finds_them_again() {
+        let (mesh, completion) = cut_sphere();
+        let winding = Arc::new(WindingNumber::new(&mesh));
+        let mut networks = |points: &[Vec3]| {
+            (
+                points.iter().map(|&p| completion(p)).collect(),
+                vec![0.0; points.len()],
+            )
+        };
+        let config = JoinConfig::default();
+        let fresh = FractureJoin::new(Arc::clone(&winding), config, &mut networks);
+        let sides = Arc::new(TriangleSides::new(&winding, config.sliver));
+        let reused = FractureJoin::with_sides(
+            Arc::clone(&winding),
+            Arc::clone(&sides),
+            config,
+            &mut networks,
+        );
+        assert!(Arc::ptr_eq(&reused.sides, &sides));
+        assert_eq!(reused.fracture_face, fresh.fracture_face);
+        // Sides of a sliver half as wide probe elsewhere: the join finds its own.
+        let narrow = Arc::new(TriangleSides::new(&winding, 0.5 * config.sliver));
+        let refound = FractureJoin::with_sides(winding, Arc::clone(&narrow), config, &mut networks);
+        assert!(!Arc::ptr_eq(&refound.sides, &narrow));
+        assert_eq!(refound.sides.sliver(), config.sliver);
+        assert_eq!(refound.fracture_face, fresh.fracture_face);
     }
 
     #[test]
