@@ -154,6 +154,24 @@ fn bad_input_gives_a_message_not_a_crash() {
         stderr.contains("ttt_alpha must be finite and not negative"),
         "{stderr}"
     );
+    // And the latent fit's rate, in both commands.
+    for command in [
+        vec!["eval", "--classes", "mug", "--out", s(&dir)],
+        vec!["restore", s(&garbage), "-o", s(&dir.join("r.stl"))],
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_shapemend"))
+            .args(&command)
+            .args(["--model", s(&dir.join("absent.smm"))])
+            .arg("--infer-learning-rate=0")
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1), "{command:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains("infer_learning_rate must be in (0,"),
+            "{command:?}: {stderr}"
+        );
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -308,6 +308,9 @@ enum Command {
         /// Latent-fit iterations.
         #[arg(long)]
         iterations: Option<usize>,
+        /// Learning rate of the latent fit (divided by 10 from its middle iteration on).
+        #[arg(long)]
+        infer_learning_rate: Option<f64>,
         /// Latent-fit starts: each runs a third of the iterations and the one with the lowest
         /// fit loss runs on (default: the model file's recommendation, one without one or with
         /// --reference).
@@ -404,6 +407,9 @@ enum Command {
         /// Latent-fit iterations (default: the interactive setting).
         #[arg(long)]
         iterations: Option<usize>,
+        /// Learning rate of the latent fit (default: the interactive setting).
+        #[arg(long)]
+        infer_learning_rate: Option<f64>,
         /// Latent-fit starts (default: each model file's recommendation).
         #[arg(long)]
         starts: Option<usize>,
@@ -759,6 +765,7 @@ fn run(command: Command) -> CliResult {
             complete,
             no_ttt,
             iterations,
+            infer_learning_rate,
             starts,
             ttt_iterations,
             resolution,
@@ -790,6 +797,7 @@ fn run(command: Command) -> CliResult {
                 up_axis: up,
                 clearance,
                 infer_iterations: iterations.unwrap_or(defaults.infer_iterations),
+                infer_learning_rate: infer_learning_rate.unwrap_or(defaults.infer_learning_rate),
                 infer_starts: starts.unwrap_or(defaults.infer_starts),
                 ttt_iterations: if no_ttt {
                     0
@@ -829,6 +837,7 @@ fn run(command: Command) -> CliResult {
             baseline,
             deepmend,
             iterations,
+            infer_learning_rate,
             starts,
             ttt_iterations,
             ttt_alpha,
@@ -875,6 +884,7 @@ fn run(command: Command) -> CliResult {
             let defaults = RestoreOptions::default();
             let options = RestoreOptions {
                 infer_iterations: iterations.unwrap_or(defaults.infer_iterations),
+                infer_learning_rate: infer_learning_rate.unwrap_or(defaults.infer_learning_rate),
                 infer_starts: starts.unwrap_or(defaults.infer_starts),
                 ttt_iterations: ttt_iterations.unwrap_or(defaults.ttt_iterations),
                 ttt_alpha: ttt_alpha.unwrap_or(defaults.ttt_alpha),

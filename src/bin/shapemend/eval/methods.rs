@@ -405,8 +405,8 @@ fn describe(path: &std::path::Path, file: &ModelFile, spec: &ModelMethod) -> Str
     let header = file.header();
     let options = spec.effective_options(file);
     format!(
-        "{} ({} parameters, {}, trained {} epochs on {} shapes); fit {} iterations, \
-         test-time training {} steps, {} points per step, {} samples of F, grid {}, seed {}, \
+        "{} ({} parameters, {}, trained {} epochs on {} shapes); fit {} iterations at rate {}, \
+         test-time training {} steps at peak rate {}, α {}, {} points per step, {} samples of F, grid {}, seed {}, \
          skin cut {}",
         path.display(),
         header.parameter_count,
@@ -418,7 +418,10 @@ fn describe(path: &std::path::Path, file: &ModelFile, spec: &ModelMethod) -> Str
         header.training.epochs,
         header.training.shapes,
         options.infer_iterations,
+        options.infer_learning_rate,
         options.ttt_iterations,
+        options.ttt_learning_rate,
+        options.ttt_alpha,
         options.points_per_iteration,
         options.sample_count,
         options.grid_resolution,
