@@ -647,9 +647,10 @@ fn values_or_nan(
 }
 
 /// The fitted state's joined restoration at the observed points: TTT's pseudo-restoration
-/// labels when F is a mesh (`None` for occupancy input). Ĉ ∧ ¬F alone labels Ĉ's overshoot over F's skin as restoration,
-/// and TTT then thickens it: on examples/cup a 0.15-deep layer over the bowl's floor turned the
-/// floor into fracture face and the restoration gained a disc there (models/README.md).
+/// labels when F is a mesh (`None` for occupancy input). Ĉ ∧ ¬F alone labels Ĉ's overshoot over
+/// F's skin as restoration, and TTT then thickens it: on examples/cup a 0.15-deep layer over the
+/// bowl's floor turned the floor into fracture face and the restoration gained a disc there
+/// (models/README.md).
 fn joined_restoration_labels(
     evaluator: &mut Engine,
     input: &mut Input,
