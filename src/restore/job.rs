@@ -1043,6 +1043,32 @@ mod tests {
     }
 
     #[test]
+    fn the_sides_of_f_are_found_once_for_every_extraction_of_an_input() {
+        let (model, _) = trained_tiny();
+        let mut job = RestoreJob::new(model, quick_options());
+        job.set_fractured_mesh(&caller_broken_sphere()).unwrap();
+        job.infer(&mut keep_going).unwrap();
+        let sides = |job: &RestoreJob<'_>| match &job.state {
+            State::Inferred { input, .. } => input.triangle_sides.clone(),
+            _ => panic!("infer leaves the job inferred"),
+        };
+        assert!(sides(&job).is_none(), "no join has run yet");
+        let first = job.extract(Part::Restoration, &mut keep_going).unwrap();
+        let found = sides(&job).expect("the join keeps the sides");
+        let second = job.extract(Part::Restoration, &mut keep_going).unwrap();
+        assert!(Arc::ptr_eq(&found, &sides(&job).unwrap()), "found again");
+        assert_eq!(first.positions, second.positions);
+        // Another sliver needs sides of its own.
+        let join = JoinConfig {
+            sliver: 0.5 * job.options.join.sliver,
+            ..job.options.join
+        };
+        job.set_join(join).unwrap();
+        job.extract(Part::Restoration, &mut keep_going).unwrap();
+        assert_eq!(sides(&job).unwrap().sliver(), join.sliver);
+    }
+
+    #[test]
     fn ttt_labels_from_the_join_are_the_completion_outside_f_less_the_skin_overshoot() {
         let (model, _) = trained_tiny();
         let mut job = RestoreJob::new(model, quick_options());
