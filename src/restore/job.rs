@@ -141,27 +141,18 @@ struct Input {
 
 impl Input {
     /// The join of a restoration to F (mesh input only) with `config`, classifying F's
-    /// triangles with `networks`; their sides are found once per input and sliver.
+    /// triangles with `networks`; their sides are found by the first join and reused by the
+    /// later ones while the sliver stays the same ([`FractureJoin::with_sides`]).
     fn join(
         &mut self,
         config: JoinConfig,
         networks: &mut NetworkOccupancies<'_>,
     ) -> Option<FractureJoin> {
-        let fractured = self.fractured.as_ref()?;
-        let sliver = config.sanitized().sliver;
-        let sides = match &self.triangle_sides {
-            Some(sides) if sides.sliver() == sliver => Arc::clone(sides),
-            _ => Arc::clone(
-                self.triangle_sides
-                    .insert(Arc::new(TriangleSides::new(fractured, sliver))),
-            ),
-        };
-        Some(FractureJoin::with_sides(
-            Arc::clone(fractured),
-            sides,
-            config,
-            networks,
-        ))
+        let fractured = Arc::clone(self.fractured.as_ref()?);
+        let join =
+            FractureJoin::with_sides(fractured, self.triangle_sides.take(), config, networks);
+        self.triangle_sides = Some(join.sides());
+        Some(join)
     }
 }
 
@@ -1023,15 +1014,12 @@ mod tests {
     #[test]
     fn ttt_lowers_the_restoration_chamfer_distance() {
         use crate::geometry::metrics::chamfer;
-        let (model, _) = trained_tiny();
         let truth = caller_sphere_cap();
         let options = RestoreOptions {
             ttt_iterations: 60,
             ..quick_options()
         };
-        let mut job = RestoreJob::new(model, options);
-        job.set_fractured_mesh(&caller_broken_sphere()).unwrap();
-        job.infer(&mut keep_going).unwrap();
+        let mut job = inferred_broken_sphere(options);
         let score = |job: &mut RestoreJob| {
             let mesh = job.extract(Part::Restoration, &mut keep_going).unwrap();
             chamfer(&mesh, &truth, 2000, 5).unwrap().chamfer
@@ -1042,12 +1030,18 @@ mod tests {
         assert!(after < before, "CD(R) after TTT {after} vs before {before}");
     }
 
-    #[test]
-    fn the_sides_of_f_are_found_once_for_every_extraction_of_an_input() {
+    /// A job on the tiny trained model with `options`, fitted to the caller's broken sphere.
+    fn inferred_broken_sphere(options: RestoreOptions) -> RestoreJob<'static> {
         let (model, _) = trained_tiny();
-        let mut job = RestoreJob::new(model, quick_options());
+        let mut job = RestoreJob::new(model, options);
         job.set_fractured_mesh(&caller_broken_sphere()).unwrap();
         job.infer(&mut keep_going).unwrap();
+        job
+    }
+
+    #[test]
+    fn the_sides_of_f_are_found_once_for_every_extraction_of_an_input() {
+        let mut job = inferred_broken_sphere(quick_options());
         let sides = |job: &RestoreJob<'_>| match &job.state {
             State::Inferred { input, .. } => input.triangle_sides.clone(),
             _ => panic!("infer leaves the job inferred"),
@@ -1070,10 +1064,7 @@ mod tests {
 
     #[test]
     fn ttt_labels_from_the_join_are_the_completion_outside_f_less_the_skin_overshoot() {
-        let (model, _) = trained_tiny();
-        let mut job = RestoreJob::new(model, quick_options());
-        job.set_fractured_mesh(&caller_broken_sphere()).unwrap();
-        job.infer(&mut keep_going).unwrap();
+        let mut job = inferred_broken_sphere(quick_options());
         let join = job.options.join;
         let State::Inferred {
             input, evaluator, ..

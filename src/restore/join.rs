@@ -225,25 +225,22 @@ impl FractureJoin {
         config: JoinConfig,
         networks: &mut NetworkOccupancies<'_>,
     ) -> Self {
-        let sides = Arc::new(TriangleSides::new(&fractured, config.sanitized().sliver));
-        Self::with_sides(fractured, sides, config, networks)
+        Self::with_sides(fractured, None, config, networks)
     }
 
-    /// [`FractureJoin::new`] with the triangles' sides found before ([`TriangleSides::new`] of
-    /// the same F); sides found for another sliver, or another mesh's, are found again.
+    /// [`FractureJoin::new`] reusing the triangles' sides found before (by an earlier join of
+    /// the same F: [`FractureJoin::sides`]); sides found for another sliver, another mesh's, or
+    /// none are found here.
     pub fn with_sides(
         fractured: Arc<WindingNumber>,
-        sides: Arc<TriangleSides>,
+        sides: Option<Arc<TriangleSides>>,
         config: JoinConfig,
         networks: &mut NetworkOccupancies<'_>,
     ) -> Self {
         let config = config.sanitized();
-        let sides =
-            if sides.sliver == config.sliver && sides.sides.len() == fractured.triangles().len() {
-                sides
-            } else {
-                Arc::new(TriangleSides::new(&fractured, config.sliver))
-            };
+        let sides = sides
+            .filter(|s| s.sliver == config.sliver && s.sides.len() == fractured.triangles().len())
+            .unwrap_or_else(|| Arc::new(TriangleSides::new(&fractured, config.sliver)));
         let skin_depth = config
             .skin_depth
             .depth()
@@ -280,6 +277,11 @@ impl FractureJoin {
             config,
             skin_depth,
         }
+    }
+
+    /// The sides of F's triangles this join used, for a later join of the same F.
+    pub fn sides(&self) -> Arc<TriangleSides> {
+        Arc::clone(&self.sides)
     }
 
     /// Share of F's area on the fracture face (0 when F has no area).
@@ -603,16 +605,17 @@ mod tests {
         let sides = Arc::new(TriangleSides::new(&winding, config.sliver));
         let reused = FractureJoin::with_sides(
             Arc::clone(&winding),
-            Arc::clone(&sides),
+            Some(Arc::clone(&sides)),
             config,
             &mut networks,
         );
-        assert!(Arc::ptr_eq(&reused.sides, &sides));
+        assert!(Arc::ptr_eq(&reused.sides(), &sides));
         assert_eq!(reused.fracture_face, fresh.fracture_face);
         // Sides of a sliver half as wide probe elsewhere: the join finds its own.
         let narrow = Arc::new(TriangleSides::new(&winding, 0.5 * config.sliver));
-        let refound = FractureJoin::with_sides(winding, Arc::clone(&narrow), config, &mut networks);
-        assert!(!Arc::ptr_eq(&refound.sides, &narrow));
+        let refound =
+            FractureJoin::with_sides(winding, Some(Arc::clone(&narrow)), config, &mut networks);
+        assert!(!Arc::ptr_eq(&refound.sides(), &narrow));
         assert_eq!(refound.sides.sliver(), config.sliver);
         assert_eq!(refound.fracture_face, fresh.fracture_face);
     }

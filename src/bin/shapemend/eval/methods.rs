@@ -406,8 +406,8 @@ fn describe(path: &std::path::Path, file: &ModelFile, spec: &ModelMethod) -> Str
     let options = spec.effective_options(file);
     format!(
         "{} ({} parameters, {}, trained {} epochs on {} shapes); fit {} iterations at rate {}, \
-         test-time training {} steps at peak rate {}, α {}, {} points per step, {} samples of F, grid {}, seed {}, \
-         skin cut {}",
+         test-time training {} steps at peak rate {}, α {}, {} points per step, {} samples of \
+         F, grid {}, seed {}, skin cut {}",
         path.display(),
         header.parameter_count,
         if header.architecture.break_.is_some() {
