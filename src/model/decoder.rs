@@ -307,11 +307,13 @@ pub struct ShapeDecoderConfig {
 }
 
 /// Names accepted by [`ShapeDecoderConfig::preset`].
-pub const PRESET_NAMES: [&str; 7] = [
+pub const PRESET_NAMES: [&str; 9] = [
     "paper",
     "deepmend",
     "deepmend-cpu",
     "cpu",
+    "cpu-192",
+    "cpu-256",
     "cpu-wide",
     "tiny",
     "deepsdf",
@@ -354,11 +356,29 @@ impl ShapeDecoderConfig {
     /// f 6×128 with a Replace skip at layer 3, g 4×128, no dropout (a class gets about a hundred
     /// epochs on a CPU, where dropout only slows the fit down).
     pub fn cpu() -> Self {
+        Self::cpu_at_width(128)
+    }
+
+    /// The `cpu` layout at width 192 (f 6×192, g 4×192, z 64/32, no dropout; 305,724
+    /// parameters): 2.2× its multiply-adds per point, a capacity probe for the classes that more
+    /// training shapes did not help (models/README.md).
+    pub fn cpu_192() -> Self {
+        Self::cpu_at_width(192)
+    }
+
+    /// The `cpu` layout at width 256 (f 6×256, g 4×256, z 64/32, no dropout; 538,748
+    /// parameters): 3.9× its multiply-adds per point; `cpu-wide` without its dropout.
+    pub fn cpu_256() -> Self {
+        Self::cpu_at_width(256)
+    }
+
+    /// The `cpu` layout (z 64/32, f six layers with a Replace skip at 3, g four) at any width.
+    fn cpu_at_width(width: usize) -> Self {
         Self {
-            complete: DecoderConfig::plain(64, 128, 6)
+            complete: DecoderConfig::plain(64, width, 6)
                 .with_skip(3, SkipStyle::Replace)
                 .with_dropout(0.0),
-            break_: Some(DecoderConfig::plain(32, 128, 4).with_dropout(0.0)),
+            break_: Some(DecoderConfig::plain(32, width, 4).with_dropout(0.0)),
         }
     }
 
@@ -399,6 +419,8 @@ impl ShapeDecoderConfig {
             "deepmend" => Some(Self::deepmend()),
             "deepmend-cpu" => Some(Self::deepmend_cpu()),
             "cpu" => Some(Self::cpu()),
+            "cpu-192" => Some(Self::cpu_192()),
+            "cpu-256" => Some(Self::cpu_256()),
             "cpu-wide" => Some(Self::cpu_wide()),
             "tiny" => Some(Self::tiny()),
             "deepsdf" => Some(Self::deepsdf()),
@@ -1241,6 +1263,8 @@ mod tests {
         assert_eq!(small.parameter_count(), 138_634);
         assert_eq!(small.complete.layer_dims()[1].outputs, 47);
         assert_eq!(ShapeDecoderConfig::cpu().parameter_count(), 138_236);
+        assert_eq!(ShapeDecoderConfig::cpu_192().parameter_count(), 305_724);
+        assert_eq!(ShapeDecoderConfig::cpu_256().parameter_count(), 538_748);
     }
 
     #[test]

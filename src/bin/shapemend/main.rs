@@ -188,7 +188,8 @@ enum Command {
         /// name (the model's class name).
         #[arg(long)]
         class: String,
-        /// Architecture preset (paper, deepmend, deepmend-cpu, cpu, cpu-wide, tiny, deepsdf).
+        /// Architecture preset (paper, deepmend, deepmend-cpu, cpu, cpu-192, cpu-256, cpu-wide, tiny,
+        /// deepsdf).
         #[arg(long, default_value = TrainRecipe::SHIPPED.preset)]
         preset: String,
         /// Procedural training shapes to generate (default: the shipped recipe's 256, or 0 with
