@@ -356,41 +356,37 @@ impl ShapeDecoderConfig {
     /// f 6×128 with a Replace skip at layer 3, g 4×128, no dropout (a class gets about a hundred
     /// epochs on a CPU, where dropout only slows the fit down).
     pub fn cpu() -> Self {
-        Self::cpu_at_width(128)
+        Self::cpu_layout(128, 0.0)
     }
 
     /// The `cpu` layout at width 192 (f 6×192, g 4×192, z 64/32, no dropout; 305,724
     /// parameters): 2.2× its multiply-adds per point, a capacity probe for the classes that more
     /// training shapes did not help (models/README.md).
     pub fn cpu_192() -> Self {
-        Self::cpu_at_width(192)
+        Self::cpu_layout(192, 0.0)
     }
 
     /// The `cpu` layout at width 256 (f 6×256, g 4×256, z 64/32, no dropout; 538,748
     /// parameters): 3.9× its multiply-adds per point; `cpu-wide` without its dropout.
     pub fn cpu_256() -> Self {
-        Self::cpu_at_width(256)
+        Self::cpu_layout(256, 0.0)
     }
 
-    /// The `cpu` layout (z 64/32, f six layers with a Replace skip at 3, g four) at any width.
-    fn cpu_at_width(width: usize) -> Self {
+    /// The `cpu` layout (z 64/32, f six layers with a Replace skip at 3, g four) at any width
+    /// and dropout.
+    fn cpu_layout(width: usize, dropout: f32) -> Self {
         Self {
             complete: DecoderConfig::plain(64, width, 6)
                 .with_skip(3, SkipStyle::Replace)
-                .with_dropout(0.0),
-            break_: Some(DecoderConfig::plain(32, width, 4).with_dropout(0.0)),
+                .with_dropout(dropout),
+            break_: Some(DecoderConfig::plain(32, width, 4).with_dropout(dropout)),
         }
     }
 
     /// The CPU layout at twice the width (f 6×256, g 4×256, z 64/32, dropout 0.1): the larger
     /// peer against which the `cpu` preset's Chamfer cost is measured.
     pub fn cpu_wide() -> Self {
-        Self {
-            complete: DecoderConfig::plain(64, 256, 6)
-                .with_skip(3, SkipStyle::Replace)
-                .with_dropout(0.1),
-            break_: Some(DecoderConfig::plain(32, 256, 4).with_dropout(0.1)),
-        }
+        Self::cpu_layout(256, 0.1)
     }
 
     /// A very small model for tests: z 8/8, f 4×32 with a Replace skip at layer 2, g 3×32.
@@ -1263,7 +1259,10 @@ mod tests {
         assert_eq!(small.parameter_count(), 138_634);
         assert_eq!(small.complete.layer_dims()[1].outputs, 47);
         assert_eq!(ShapeDecoderConfig::cpu().parameter_count(), 138_236);
-        assert_eq!(ShapeDecoderConfig::cpu_192().parameter_count(), 305_724);
+        let cpu_192 = ShapeDecoderConfig::cpu_192();
+        assert_eq!(cpu_192.complete.parameter_count(), 186_683);
+        assert_eq!(cpu_192.break_.as_ref().unwrap().parameter_count(), 119_041);
+        assert_eq!(cpu_192.parameter_count(), 305_724);
         assert_eq!(ShapeDecoderConfig::cpu_256().parameter_count(), 538_748);
     }
 
