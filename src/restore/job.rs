@@ -24,7 +24,7 @@ pub use super::options::{
     FAST_GRID_RESOLUTION, FAST_INFER_ITERATIONS, FAST_POINTS_PER_ITERATION, FAST_SAMPLE_COUNT,
     FAST_TTT_ITERATIONS, FAST_TTT_LEARNING_RATE, InvalidOptions, RestoreOptions,
 };
-use super::ttt::{DEFAULT_HOLDOUT_FRACTION, TttConfig, test_time_train_engine};
+use super::ttt::{DEFAULT_HOLDOUT_FRACTION, TttConfig, TttRun, test_time_train_engine};
 use crate::geometry::sampling::{sample_box, sample_near_surface};
 use crate::geometry::transform::MODEL_DOMAIN_HALF_EXTENT;
 use crate::geometry::winding::WindingNumber;
@@ -166,14 +166,14 @@ enum State {
     HasInput(Input),
     /// Codes fitted. `evaluator` is the engine extraction evaluates, kept from the optimisation
     /// that made it: the fit's (the model's networks, the fitted codes) or, once test-time
-    /// training ran (`tuned`), the TTT's. As an evaluator it holds no optimizer states and frees
+    /// training ran (`tuned`, what that run did), the TTT's. As an evaluator it holds no optimizer states and frees
     /// its buffers after each extraction, so a C host's many long-lived jobs hold weights and
     /// codes only.
     Inferred {
         input: Input,
         fitted: Latents,
         evaluator: Box<Engine>,
-        tuned: bool,
+        tuned: Option<TttRun>,
     },
 }
 
@@ -418,7 +418,7 @@ impl<'m> RestoreJob<'m> {
                     input,
                     fitted: engine.latents_of(0),
                     evaluator: Box::new(engine.into_evaluator()),
-                    tuned: false,
+                    tuned: None,
                 };
                 Ok(())
             }
@@ -445,7 +445,7 @@ impl<'m> RestoreJob<'m> {
         if self.cancel.load(Ordering::SeqCst) {
             return Err(JobError::Cancelled);
         }
-        if *tuned {
+        if tuned.is_some() {
             // Back to the fitted codes on the model first: what a failed or cancelled TTT leaves.
             **evaluator = Engine::new(
                 &self.model,
@@ -455,7 +455,7 @@ impl<'m> RestoreJob<'m> {
             )
             .map_err(OptimiseError::from)?
             .into_evaluator();
-            *tuned = false;
+            *tuned = None;
         }
         if self.options.ttt_iterations == 0 {
             return Ok(());
@@ -493,9 +493,20 @@ impl<'m> RestoreJob<'m> {
             &mut optimiser_callback(Stage::Ttt, &self.cancel, progress),
         );
         self.timings.ttt = started.elapsed();
-        **evaluator = result?.into_evaluator();
-        *tuned = true;
+        let (engine, run) = result?;
+        **evaluator = engine.into_evaluator();
+        *tuned = Some(run);
         Ok(())
+    }
+
+    /// What the last successful [`RestoreJob::ttt`] did (steps run, the step whose state it
+    /// kept); `None` before test-time training, after a new fit, with `ttt_iterations == 0`,
+    /// and after a failed or cancelled one.
+    pub fn ttt_run(&self) -> Option<TttRun> {
+        match &self.state {
+            State::Inferred { tuned, .. } => *tuned,
+            _ => None,
+        }
     }
 
     /// [`RestoreJob::infer`], then [`RestoreJob::ttt`].
@@ -866,6 +877,7 @@ mod tests {
         };
         let mut job = RestoreJob::new(model, options);
         job.set_fractured_mesh(&input).unwrap();
+        assert_eq!(job.ttt_run(), None);
         let mut stages = Vec::new();
         job.run(&mut |p: &Progress| {
             stages.push((p.stage, p.step, p.total_steps));
@@ -877,6 +889,12 @@ mod tests {
         assert_eq!(stages.len(), infer + 20);
         assert_eq!(stages[0], (Stage::Infer, 0, infer));
         assert_eq!(stages[infer + 19], (Stage::Ttt, 19, 20));
+        let run = job.ttt_run().expect("test-time training ran");
+        assert_eq!(run.steps, 20);
+        assert!(
+            run.kept_step <= run.steps && run.kept_step.is_multiple_of(10),
+            "{run:?}"
+        );
         assert!(!job.reached_domain_edge(), "nothing extracted yet");
         let restoration = job.extract(Part::Restoration, &mut keep_going).unwrap();
         assert_printable_near_input(&restoration, &input);

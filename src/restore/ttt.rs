@@ -225,6 +225,17 @@ impl HeldOut {
     }
 }
 
+/// What one test-time training did: how far it ran and which state it returned.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TttRun {
+    /// Steps trained before the run ended (the configured steps, or fewer when the stopping
+    /// rule ended it).
+    pub steps: usize,
+    /// The step whose state is the result: 0 is the fitted state itself (no check improved on
+    /// it), `steps` the last one (always so without the stopping rule).
+    pub kept_step: usize,
+}
+
 /// Stream mixed into the seed of the held-back split, so it differs from the step draws.
 const HOLDOUT_SEED_STREAM: u64 = 0x7e1d_0b0c;
 
@@ -279,12 +290,12 @@ pub fn test_time_train(
     config: &TttConfig,
     progress: &mut dyn FnMut(usize, usize, f32) -> bool,
 ) -> Result<(ShapeDecoder, Latents), OptimiseError> {
-    let engine = test_time_train_engine(model, latents, observed, config, None, progress)?;
+    let (engine, _) = test_time_train_engine(model, latents, observed, config, None, progress)?;
     Ok((engine.decoder()?, engine.latents_of(0)))
 }
 
 /// [`test_time_train`], returning the engine that holds the result (code row 0), so that a
-/// restore extracts from the networks it trained without converting them.
+/// restore extracts from the networks it trained without converting them, and what the run did.
 ///
 /// `restoration_labels` (one per observed point) replaces the pseudo-restoration R̂ = Ĉ ∧ ¬F
 /// of the fitted codes, for a caller that knows better where the restoration lies (the job's
@@ -296,7 +307,7 @@ pub fn test_time_train_engine(
     config: &TttConfig,
     restoration_labels: Option<&[bool]>,
     progress: &mut dyn FnMut(usize, usize, f32) -> bool,
-) -> Result<Engine, OptimiseError> {
+) -> Result<(Engine, TttRun), OptimiseError> {
     if model.break_.is_none() {
         return Err(DecoderError::NoBreakNetwork(Part::Restoration).into());
     }
@@ -358,6 +369,7 @@ pub fn test_time_train_engine(
     let mut best = held_out.is_some().then(|| engine.snapshot());
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let mut draw = Draw::default();
+    let mut run = TttRun::default();
     for step in 0..config.steps {
         draw_step(sides, &mut draw, config, &mut rng, &pseudo);
         let objective = Objective::Ttt {
@@ -377,9 +389,13 @@ pub fn test_time_train_engine(
         if !progress(step + 1, config.steps, report.total) {
             return Err(OptimiseError::Cancelled);
         }
-        if held_out.is_some() && is_check_step(config, step) {
+        run.steps = step + 1;
+        if held_out.is_none() {
+            run.kept_step = run.steps;
+        } else if is_check_step(config, step) {
             if plateau.improved(held_loss(&mut engine)?) {
                 best = Some(engine.snapshot());
+                run.kept_step = run.steps;
             } else if plateau.exhausted() {
                 break;
             }
@@ -388,7 +404,7 @@ pub fn test_time_train_engine(
     if let Some(best) = best {
         engine.restore(best);
     }
-    Ok(engine)
+    Ok((engine, run))
 }
 
 /// Draws a TTT step's points and fills their R̂ labels from `pseudo`.
@@ -543,6 +559,51 @@ mod tests {
         assert!(matches!(result, Err(OptimiseError::InvalidSamples(_))));
     }
 
+    /// The stopping rule on with a rate far too high for the tiny networks: training soon makes
+    /// things worse, so the rule must end it.
+    fn runaway_config() -> TttConfig {
+        TttConfig {
+            steps: 150,
+            peak_lr: 5e-2,
+            cosine_start_lr: 5e-2,
+            final_lr: 1e-2,
+            holdout_fraction: 0.2,
+            check_every: 5,
+            patience: 2,
+            ..quick_ttt()
+        }
+    }
+
+    #[test]
+    fn the_run_reports_its_steps_and_the_kept_state() {
+        let (model, _) = trained_tiny();
+        let observed = observed_sphere();
+        let fitted = fit_latents(model, &observed, &quick_fit(), &mut |_, _, _| true).unwrap();
+        let run = |config: &TttConfig| {
+            test_time_train_engine(model, &fitted, &observed, config, None, &mut |_, _, _| true)
+                .unwrap()
+                .1
+        };
+        // Without the stopping rule every step runs and the last state is the result.
+        let plain = TttConfig {
+            steps: 30,
+            ..quick_ttt()
+        };
+        assert_eq!(
+            run(&plain),
+            TttRun {
+                steps: 30,
+                kept_step: 30
+            }
+        );
+        // A rate far too high: the rule ends the run early and keeps an earlier check's state.
+        let wild = runaway_config();
+        let stopped = run(&wild);
+        assert!(stopped.steps < 150, "{stopped:?}");
+        assert!(stopped.kept_step < stopped.steps, "{stopped:?}");
+        assert!(stopped.kept_step.is_multiple_of(5), "{stopped:?}");
+    }
+
     #[test]
     fn the_plateau_stops_after_patience_checks_without_a_new_best() {
         let mut plateau = Plateau::new(1.0, 2);
@@ -560,17 +621,7 @@ mod tests {
         let (model, _) = trained_tiny();
         let observed = observed_sphere();
         let fitted = fit_latents(model, &observed, &quick_fit(), &mut |_, _, _| true).unwrap();
-        // A rate far too high for these networks: training soon makes things worse.
-        let config = TttConfig {
-            steps: 150,
-            peak_lr: 5e-2,
-            cosine_start_lr: 5e-2,
-            final_lr: 1e-2,
-            holdout_fraction: 0.2,
-            check_every: 5,
-            patience: 2,
-            ..quick_ttt()
-        };
+        let config = runaway_config();
         let mut steps = 0;
         let (adapted, latents) =
             test_time_train(model, &fitted, &observed, &config, &mut |_, _, _| {

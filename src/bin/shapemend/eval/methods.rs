@@ -712,6 +712,7 @@ fn run_job(
             complete,
             restoration,
             frame_edge: FrameEdge::default(),
+            ttt: None,
         };
         let seconds = started.elapsed().as_secs_f64();
         return members
@@ -797,6 +798,7 @@ fn extract_members(
                     reached: *reached,
                     large_break_model: false,
                 },
+                ttt: job.ttt_run(),
             };
             let seconds = (before + complete_time + *own).as_secs_f64();
             (

@@ -53,6 +53,7 @@ use shapemend::geometry::sampling::sample_surface;
 use shapemend::geometry::transform::{MODEL_DOMAIN_HALF_EXTENT, Similarity};
 use shapemend::geometry::{Mesh, UpAxis};
 use shapemend::restore::job::{JobError, Progress, ProgressFn, RestoreOptions};
+use shapemend::restore::ttt::TttRun;
 use shapemend::seed::mix_seed;
 
 pub use curves::{CURVES_HEIGHT, CURVES_WIDTH, write_curves_png};
@@ -359,6 +360,8 @@ pub struct Prediction {
     pub restoration: Result<Mesh, JobError>,
     /// Whether the restoration reached the edge of the model's frame, and what was done then.
     pub frame_edge: FrameEdge,
+    /// What the test-time training behind these parts did (`None` without one).
+    pub ttt: Option<TttRun>,
 }
 
 /// A restoration against the edge of the model's frame (README.md, "Large breaks").
@@ -393,6 +396,8 @@ pub struct PartScore {
     pub chamfer_dense: f64,
     /// Normal consistency at [`EvalConfig::dense_samples`] points (1 is perfect).
     pub normal_consistency: f64,
+    /// Enclosed volume of the predicted mesh in the shape's frame (C's longest side 1).
+    pub volume: f64,
 }
 
 /// Sampling floors of one object's ground truth: each mesh against an independent resampling
@@ -412,6 +417,10 @@ pub struct Floors {
     pub complete_normals: f64,
     /// R's normal consistency against its resampling at the dense count.
     pub restoration_normals: f64,
+    /// The true C's enclosed volume in the shape's frame.
+    pub complete_volume: f64,
+    /// The true R's enclosed volume in the shape's frame.
+    pub restoration_volume: f64,
 }
 
 /// How a method fared on an object.
@@ -478,6 +487,8 @@ pub struct ObjectRow {
     pub floors: Option<Floors>,
     /// The frame-edge report of the prediction (default when nothing was predicted).
     pub frame_edge: FrameEdge,
+    /// What the prediction's test-time training did (`None` without one).
+    pub ttt: Option<TttRun>,
     /// Wall-clock seconds of the restore, extraction included (for two methods sharing one
     /// latent fit, each is charged the fit, as if it had run alone).
     pub seconds: f64,
@@ -620,6 +631,7 @@ pub fn evaluate(
                                 join: None,
                                 floors: None,
                                 frame_edge: FrameEdge::default(),
+                                ttt: None,
                                 seconds: 0.0,
                             })
                             .collect()
@@ -692,6 +704,8 @@ fn evaluate_object(
         restoration_dense: restoration_dense.0,
         complete_normals: complete_dense.1,
         restoration_normals: restoration_dense.1,
+        complete_volume: object.meshes.complete.volume(),
+        restoration_volume: object.meshes.restoration.volume(),
     };
     let beyond_domain = object.complete_beyond_domain();
     let outcomes = prepared.run(methods, &object.meshes.fractured, report)?;
@@ -718,6 +732,7 @@ fn evaluate_object(
             join: None,
             floors: Some(floors),
             frame_edge: FrameEdge::default(),
+            ttt: None,
             seconds: 0.0,
         };
         match outcome {
@@ -732,6 +747,7 @@ fn evaluate_object(
             } => {
                 row.seconds = seconds;
                 row.frame_edge = prediction.frame_edge;
+                row.ttt = prediction.ttt;
                 let mut problems = Vec::new();
                 row.complete = score_part(
                     "complete",
@@ -862,6 +878,7 @@ fn score_part(
             chamfer: table.chamfer,
             chamfer_dense: dense.chamfer,
             normal_consistency: dense.normal_consistency,
+            volume: mesh.volume(),
         })
     });
     match scored {

@@ -549,7 +549,9 @@ impl EvalReport {
              cd_restoration_dense_e4,nc_complete,nc_restoration,floor_complete_e4,\
              floor_restoration_e4,floor_complete_dense_e4,floor_restoration_dense_e4,floor_nc_complete,\
              floor_nc_restoration,seconds,overlap,interface_mean,interface_p95,artefact_score,\
-             pieces,watertight,complete_beyond_domain,reached_frame_edge,large_break_model\n",
+             pieces,watertight,complete_beyond_domain,reached_frame_edge,large_break_model,\
+             volume_complete,volume_restoration,true_volume_complete,true_volume_restoration,\
+             ttt_steps,ttt_kept_step\n",
         );
         for r in &self.rows {
             let score = |s: Option<PartScore>, pick: fn(&PartScore) -> f64, scale: f64| {
@@ -595,6 +597,14 @@ impl EvalReport {
                 number(r.complete_beyond_domain),
                 r.frame_edge.reached.to_string(),
                 r.frame_edge.large_break_model.to_string(),
+                score(r.complete, |s| s.volume, 1.0),
+                score(r.restoration, |s| s.volume, 1.0),
+                r.floors
+                    .map_or(String::new(), |f| number(f.complete_volume)),
+                r.floors
+                    .map_or(String::new(), |f| number(f.restoration_volume)),
+                r.ttt.map_or(String::new(), |t| t.steps.to_string()),
+                r.ttt.map_or(String::new(), |t| t.kept_step.to_string()),
             ];
             let line: Vec<String> = fields.iter().map(|f| csv_field(f)).collect();
             out.push_str(&line.join(","));

@@ -130,6 +130,7 @@ impl Restorer for Oracle {
             complete: Ok(object.meshes.complete),
             restoration: Ok(object.meshes.restoration),
             frame_edge: FrameEdge::default(),
+            ttt: None,
         })
     }
 }
@@ -143,6 +144,7 @@ impl Restorer for Empty {
             complete: Err(JobError::EmptyResult),
             restoration: Err(JobError::EmptyResult),
             frame_edge: FrameEdge::default(),
+            ttt: None,
         })
     }
 }
@@ -347,6 +349,15 @@ fn an_evaluation_runs_every_method_and_writes_tables_csv_and_curves() {
     assert!((value("cd_complete_e4") - one.complete.unwrap().chamfer * 1e4).abs() < 1e-5);
     assert_eq!(perfect_line[column("status")], "ok");
     assert_eq!(value("complete_beyond_domain"), one.complete_beyond_domain);
+    // The truth's own volumes, and no test-time training behind a method without one.
+    assert_eq!(value("volume_complete"), value("true_volume_complete"));
+    assert_eq!(
+        value("volume_restoration"),
+        value("true_volume_restoration")
+    );
+    assert!(value("true_volume_restoration") > 0.0);
+    assert!(value("true_volume_complete") > value("true_volume_restoration"));
+    assert_eq!(perfect_line[column("ttt_steps")], "");
 
     let decoder = png::Decoder::new(std::io::BufReader::new(
         std::fs::File::open(&files.curves).unwrap(),
@@ -395,7 +406,12 @@ fn a_join_variant_shares_the_fit_and_the_test_time_training_of_ours() {
         let cut = row(&format!("ours {ttt} TTT, skin 0.05"));
         assert!(plain.complete.is_some(), "{ttt}: {:?}", plain.status);
         assert_eq!(plain.complete, cut.complete, "{ttt}");
+        assert_eq!(plain.ttt, cut.ttt, "{ttt}");
     }
+    // Only the trained rows carry the test-time training's report.
+    assert_eq!(row("ours w/o TTT").ttt, None);
+    let run = row("ours w/ TTT").ttt.expect("a test-time training ran");
+    assert!(run.steps >= 1 && run.kept_step <= run.steps, "{run:?}");
     // The object's folder holds F, the truth and each method's meshes and picture.
     let object = saved.join("dataset1-mug-00");
     for file in [
