@@ -28,6 +28,7 @@ SOURCES = {
         ("stop22/cup-large-break/eval.csv", lambda row: row["dataset"] == "dataset1" and OURS(row)),
         ("stop23/cup-2-threads-proc/eval.csv", lambda row: row["dataset"] == "dataset1" and OURS(row)),
         ("stop24/joined-labels-dataset1/eval.csv", OURS),
+        ("stop28/dataset1/eval.csv", OURS),
     ],
     "dataset2.csv": [
         ("stop20/dataset2/shipped.csv", ALL),
@@ -36,12 +37,14 @@ SOURCES = {
         ("stop22/cup-large-break/eval.csv", lambda row: row["dataset"] == "dataset2" and OURS(row)),
         ("stop23/cup-2-threads-proc/eval.csv", lambda row: row["dataset"] == "dataset2" and OURS(row)),
         ("stop24/joined-labels-dataset2/eval.csv", OURS),
+        ("stop28/dataset2/eval.csv", OURS),
     ],
     "real.csv": [
         ("stop21/real-shipped.csv", ALL),
         ("stop22/real-cups-large-break/eval.csv", OURS),
         ("stop23/cup-2-threads-real/eval.csv", OURS),
         ("stop24/joined-labels-real/eval.csv", OURS),
+        ("stop28/real/eval.csv", OURS),
     ],
 }
 KEY = ("dataset", "class", "object", "method")
