@@ -247,7 +247,7 @@ fn a_restoration_in_millimetres_joins_f_and_slices() {
     let fractured = scale("fractured.stl");
     let truth = scale("restoration.stl");
     let restoration = dir.join("restoration.stl");
-    shapemend(&[
+    let restored = shapemend(&[
         "restore",
         "--model",
         s(&root.join("models/mug.smm")),
@@ -261,6 +261,23 @@ fn a_restoration_in_millimetres_joins_f_and_slices() {
         "--clearance",
         "-0.2",
     ]);
+    // The summary says how far test-time training ran and which state it kept.
+    let summary = String::from_utf8_lossy(&restored.stdout);
+    let counts: Vec<usize> = summary
+        .split_once("ttt ")
+        .and_then(|(_, rest)| rest.split_once(" s ("))
+        .and_then(|(_, rest)| rest.split_once(')'))
+        .map(|(inner, _)| {
+            inner
+                .split(|c: char| !c.is_ascii_digit())
+                .filter_map(|n| n.parse().ok())
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(
+        matches!(counts[..], [steps, kept] if (1..=20).contains(&steps) && kept <= steps),
+        "{summary}"
+    );
     let out = shapemend(&[
         "join",
         s(&restoration),

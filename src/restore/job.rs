@@ -166,9 +166,9 @@ enum State {
     HasInput(Input),
     /// Codes fitted. `evaluator` is the engine extraction evaluates, kept from the optimisation
     /// that made it: the fit's (the model's networks, the fitted codes) or, once test-time
-    /// training ran (`tuned`, what that run did), the TTT's. As an evaluator it holds no optimizer states and frees
-    /// its buffers after each extraction, so a C host's many long-lived jobs hold weights and
-    /// codes only.
+    /// training ran (`tuned` says what that run did), the TTT's. As an evaluator it holds no
+    /// optimizer states and frees its buffers after each extraction, so a C host's many
+    /// long-lived jobs hold weights and codes only.
     Inferred {
         input: Input,
         fitted: Latents,

@@ -1637,6 +1637,7 @@ struct RestoreRun {
     complete: Option<Mesh>,
     reached_domain_edge: bool,
     timings: shapemend::restore::job::StageTimings,
+    ttt: Option<shapemend::restore::ttt::TttRun>,
 }
 
 /// Restores `fractured` with `model`: the restoration, and the complete shape when `complete`
@@ -1664,6 +1665,7 @@ fn restore_once(
         complete,
         reached_domain_edge,
         timings: *job.timings(),
+        ttt: job.ttt_run(),
     })
 }
 
@@ -1739,12 +1741,17 @@ fn restore(
         b.finish();
     }
     let t = run.timings;
+    // Says whether the stopping rule ended test-time training early, and which state it kept.
+    let ttt_steps = run.ttt.map_or(String::new(), |r| {
+        format!(" ({} steps, kept step {})", r.steps, r.kept_step)
+    });
     println!(
-        "sampling {:.1} s, infer {:.1} s, ttt {:.1} s, extract {:.1} s ({}), total {:.1} s; \
+        "sampling {:.1} s, infer {:.1} s, ttt {:.1} s{}, extract {:.1} s ({}), total {:.1} s; \
          wrote {}",
         t.sampling.as_secs_f64(),
         t.infer.as_secs_f64(),
         t.ttt.as_secs_f64(),
+        ttt_steps,
         t.extract.as_secs_f64(),
         used.display(),
         start.elapsed().as_secs_f64(),
