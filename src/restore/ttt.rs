@@ -226,7 +226,7 @@ impl HeldOut {
 }
 
 /// What one test-time training did: how far it ran and which state it returned.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct TttRun {
     /// Steps trained before the run ended (the configured steps, or fewer when the stopping
     /// rule ended it).
@@ -365,11 +365,12 @@ pub fn test_time_train_engine(
         Ok(held.loss(&fractured, &restoration))
     };
     let mut plateau = Plateau::new(held_loss(&mut engine)?, config.patience);
-    // The fitted state itself is the fallback: without a better check TTT changes nothing.
-    let mut best = held_out.is_some().then(|| engine.snapshot());
+    // The best state and the step it was seen at. The fitted state (step 0) is the fallback:
+    // without a better check TTT changes nothing. Without the rule the last step is the result.
+    let mut best = held_out.is_some().then(|| (engine.snapshot(), 0));
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let mut draw = Draw::default();
-    let mut run = TttRun::default();
+    let mut steps = 0;
     for step in 0..config.steps {
         draw_step(sides, &mut draw, config, &mut rng, &pseudo);
         let objective = Objective::Ttt {
@@ -389,22 +390,23 @@ pub fn test_time_train_engine(
         if !progress(step + 1, config.steps, report.total) {
             return Err(OptimiseError::Cancelled);
         }
-        run.steps = step + 1;
-        if held_out.is_none() {
-            run.kept_step = run.steps;
-        } else if is_check_step(config, step) {
+        steps = step + 1;
+        if held_out.is_some() && is_check_step(config, step) {
             if plateau.improved(held_loss(&mut engine)?) {
-                best = Some(engine.snapshot());
-                run.kept_step = run.steps;
+                best = Some((engine.snapshot(), steps));
             } else if plateau.exhausted() {
                 break;
             }
         }
     }
-    if let Some(best) = best {
-        engine.restore(best);
-    }
-    Ok((engine, run))
+    let kept_step = match best {
+        Some((state, kept)) => {
+            engine.restore(state);
+            kept
+        }
+        None => steps,
+    };
+    Ok((engine, TttRun { steps, kept_step }))
 }
 
 /// Draws a TTT step's points and fills their R̂ labels from `pseudo`.
