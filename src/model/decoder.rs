@@ -1,7 +1,8 @@
 //! The two auto-decoder networks of DeepMend: the complete-shape decoder f and the break decoder g.
 //!
-//! Both are MLPs over `[z, xyz]` (a latent code and a raw model-frame point, no positional
-//! encoding): hidden layers of LeakyReLU(0.01) units, optionally weight-normalised, with dropout
+//! Both are MLPs over `[z, xyz]` (a latent code and a model-frame point), optionally with a
+//! Fourier encoding of the point before them in the first layer's input ([`fourier_features`]):
+//! hidden layers of LeakyReLU(0.01) units, optionally weight-normalised, with dropout
 //! during training, and a plain linear output giving one logit. f may re-inject its input at a
 //! skip layer, in DeepMend's way ([`SkipStyle::Replace`]) or the paper code's way
 //! ([`SkipStyle::Concat`]); the two layouts reproduce the reference parameter counts exactly.
@@ -41,6 +42,31 @@ pub const MAX_LATENT_DIM: usize = 1 << 16;
 pub const MAX_WIDTH: usize = 1 << 16;
 /// Largest accepted hidden-layer count (the largest preset has 8); see [`MAX_LATENT_DIM`].
 pub const MAX_HIDDEN_LAYERS: usize = 1 << 10;
+/// Largest accepted Fourier octave count: 2^12·π already has a period of 1/2048 of the model
+/// domain, far below anything a marching-cubes grid resolves.
+pub const MAX_FOURIER_OCTAVES: usize = 12;
+
+/// The Fourier features of `octaves` octaves of model-frame points `xyz` (3 floats per point),
+/// appended to `out` (cleared first): per point, for k in 0..octaves, `sin(2^k·π·x)`,
+/// `sin(2^k·π·y)`, `sin(2^k·π·z)` and then the three cosines, `6·octaves` values in all. The
+/// host form of what [`Decoder::forward`] computes with tensor operations; the fused kernel
+/// feeds it to the first layer.
+pub fn fourier_features(octaves: usize, xyz: &[f32], out: &mut Vec<f32>) {
+    out.clear();
+    out.reserve(xyz.len() * 2 * octaves);
+    for point in xyz.chunks_exact(3) {
+        for octave in 0..octaves {
+            let frequency = fourier_frequency(octave);
+            out.extend(point.iter().map(|x| (x * frequency).sin()));
+            out.extend(point.iter().map(|x| (x * frequency).cos()));
+        }
+    }
+}
+
+/// The angular frequency `2^octave·π` of a Fourier octave.
+fn fourier_frequency(octave: usize) -> f32 {
+    std::f32::consts::PI * (1u32 << octave) as f32
+}
 
 /// Dropout masks are drawn in chunks of this many values, each from its own ChaCha stream, so the
 /// masks are identical for any number of rayon threads.
@@ -110,6 +136,16 @@ pub struct DecoderConfig {
     /// logit in the reference's sign convention: on c for f, on t = −b for g (see
     /// [`ShapeDecoder`]), so enabling it reproduces the reference network.
     pub leaky_output: bool,
+    /// Octaves of the point's Fourier encoding ([`fourier_features`]) that the first layer
+    /// reads before `[z, xyz]`; 0 (the default, and every file written before it existed) reads
+    /// the raw point only. Sines and cosines let a small MLP draw thin parts sharply, which raw
+    /// coordinates teach it slowly (the spectral bias of MLPs).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub fourier_octaves: usize,
+}
+
+fn is_zero(value: &usize) -> bool {
+    *value == 0
 }
 
 /// Input and output sizes of one dense layer.
@@ -133,6 +169,7 @@ impl DecoderConfig {
             dropout: 0.2,
             weight_norm: true,
             leaky_output: false,
+            fourier_octaves: 0,
         }
     }
 
@@ -149,17 +186,30 @@ impl DecoderConfig {
         self
     }
 
+    /// The same stack reading a Fourier encoding of `octaves` octaves in its first layer.
+    pub fn with_fourier_octaves(mut self, octaves: usize) -> Self {
+        self.fourier_octaves = octaves;
+        self
+    }
+
+    /// Width of the point's Fourier encoding in the first layer's input (`6·fourier_octaves`).
+    pub fn fourier_width(&self) -> usize {
+        6 * self.fourier_octaves
+    }
+
     /// Checks that the sizes are below [`MAX_LATENT_DIM`], [`MAX_WIDTH`] and
     /// [`MAX_HIDDEN_LAYERS`], so that the layer list and parameter count can be computed.
     pub fn check_size(&self) -> Result<(), DecoderError> {
         if self.latent_dim > MAX_LATENT_DIM
             || self.width > MAX_WIDTH
             || self.hidden_layers > MAX_HIDDEN_LAYERS
+            || self.fourier_octaves > MAX_FOURIER_OCTAVES
         {
             return Err(DecoderError::InvalidConfig(format!(
-                "latent size {}, width {} and {} hidden layers exceed the limits \
-                 {MAX_LATENT_DIM}, {MAX_WIDTH} and {MAX_HIDDEN_LAYERS}",
-                self.latent_dim, self.width, self.hidden_layers
+                "latent size {}, width {}, {} hidden layers and {} Fourier octaves exceed the \
+                 limits {MAX_LATENT_DIM}, {MAX_WIDTH}, {MAX_HIDDEN_LAYERS} and \
+                 {MAX_FOURIER_OCTAVES}",
+                self.latent_dim, self.width, self.hidden_layers, self.fourier_octaves
             )));
         }
         Ok(())
@@ -206,7 +256,7 @@ impl DecoderConfig {
         let mut previous = input;
         for layer in 0..self.hidden_layers {
             let inputs = if layer == 0 {
-                input
+                self.fourier_width() + input
             } else if self.skip_layer == Some(layer) {
                 previous + input
             } else {
@@ -250,6 +300,7 @@ impl DecoderConfig {
 
     /// Multiply-adds of one forward pass per point: the latent part of every layer that reads
     /// the input `[z, xyz]` is computed once per shape, not per point (see the module docs).
+    /// The Fourier encoding's sines and cosines are not counted.
     pub fn multiply_adds_per_point(&self) -> usize {
         let dims = self.layer_dims();
         dims.iter()
@@ -427,6 +478,15 @@ impl ShapeDecoderConfig {
     /// The same complete network without a break network: a DeepSDF-style baseline.
     pub fn without_break(mut self) -> Self {
         self.break_ = None;
+        self
+    }
+
+    /// The same networks, both reading a Fourier encoding of `octaves` octaves.
+    pub fn with_fourier_octaves(mut self, octaves: usize) -> Self {
+        self.complete.fourier_octaves = octaves;
+        if let Some(break_) = &mut self.break_ {
+            break_.fourier_octaves = octaves;
+        }
         self
     }
 
@@ -608,7 +668,15 @@ impl Decoder {
         let rows = shapes * points;
         let xyz_rows = xyz.reshape([rows, 3]);
         let latent_dim = self.config.latent_dim;
-        let mut hidden: Option<Tensor<2>> = None;
+        // The Fourier encoding enters the first layer where a later layer's carried
+        // activation would: the first rows of its weight.
+        let mut hidden: Option<Tensor<2>> = (self.config.fourier_octaves > 0).then(|| {
+            let features = (0..self.config.fourier_octaves).flat_map(|octave| {
+                let scaled = xyz_rows.clone().mul_scalar(fourier_frequency(octave));
+                [scaled.clone().sin(), scaled.cos()]
+            });
+            Tensor::cat(features.collect(), 1)
+        });
         for (index, layer) in self.hidden.iter().enumerate() {
             let receives_input = index == 0 || self.config.skip_layer == Some(index);
             let pre_activation = if receives_input {
@@ -1237,6 +1305,47 @@ mod tests {
             Err(DecoderError::InvalidConfig(m)) if m.contains("limits")
         ));
         assert!(ShapeDecoderConfig::tiny().validate().is_ok());
+        let too_many = ShapeDecoderConfig::tiny().with_fourier_octaves(MAX_FOURIER_OCTAVES + 1);
+        assert!(too_many.validate().is_err());
+    }
+
+    #[test]
+    fn a_fourier_encoding_widens_the_first_layer_only_and_old_headers_read_without_it() {
+        let plain = ShapeDecoderConfig::cpu();
+        let encoded = ShapeDecoderConfig::cpu().with_fourier_octaves(6);
+        for (p, e) in [
+            (&plain.complete, &encoded.complete),
+            (
+                plain.break_.as_ref().unwrap(),
+                encoded.break_.as_ref().unwrap(),
+            ),
+        ] {
+            let (p_dims, e_dims) = (p.layer_dims(), e.layer_dims());
+            assert_eq!(e_dims[0].inputs, p_dims[0].inputs + 36);
+            assert_eq!(e_dims[1..], p_dims[1..]);
+            assert_eq!(
+                e.multiply_adds_per_point(),
+                p.multiply_adds_per_point() + 36 * p_dims[0].outputs
+            );
+        }
+        // A configuration without an encoding serialises as before, so older files read
+        // unchanged and an unencoded file is byte-identical to one written before the field.
+        let json = serde_json::to_string(&plain).unwrap();
+        assert!(!json.contains("fourier"), "{json}");
+        let back: ShapeDecoderConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, plain);
+        let json = serde_json::to_string(&encoded).unwrap();
+        assert!(json.contains("\"fourier_octaves\":6"), "{json}");
+        let mut features = Vec::new();
+        fourier_features(2, &[0.25, -0.5, 0.0], &mut features);
+        assert_eq!(features.len(), 12);
+        let close = |a: f32, b: f32| (a - b).abs() < 1e-6;
+        assert!(close(features[0], (0.25 * std::f32::consts::PI).sin()));
+        assert!(close(features[4], (-0.5 * std::f32::consts::PI).cos()));
+        assert!(close(
+            features[7],
+            (-0.5 * 2.0 * std::f32::consts::PI).sin()
+        ));
     }
 
     #[test]
@@ -1339,8 +1448,13 @@ mod tests {
     #[test]
     fn grouped_forward_equals_per_point_concatenation() {
         let device = device();
-        for style in [SkipStyle::Replace, SkipStyle::Concat] {
-            let config = DecoderConfig::plain(4, 16, 4).with_skip(2, style);
+        let layouts = [SkipStyle::Replace, SkipStyle::Concat]
+            .into_iter()
+            .flat_map(|style| [(style, 0), (style, 2)]);
+        for (style, octaves) in layouts {
+            let config = DecoderConfig::plain(4, 16, 4)
+                .with_skip(2, style)
+                .with_fourier_octaves(octaves);
             let mut rng = ChaCha8Rng::seed_from_u64(3);
             let net = config.init(&device, &mut rng).unwrap();
             let (shapes, points) = (2, 5);
@@ -1370,8 +1484,17 @@ mod tests {
                 for p in 0..points {
                     let mut input: Vec<f32> = z[s * 4..s * 4 + 4].to_vec();
                     let base = (s * points + p) * 3;
-                    input.extend_from_slice(&xyz[base..base + 3]);
-                    let mut h = input.clone();
+                    let point = &xyz[base..base + 3];
+                    input.extend_from_slice(point);
+                    // The first layer reads the encoding first: sin then cos per octave.
+                    let mut h: Vec<f32> = (0..octaves)
+                        .flat_map(|k| {
+                            let frequency = std::f32::consts::PI * (1 << k) as f32;
+                            let sines = point.iter().map(move |x| (x * frequency).sin());
+                            sines.chain(point.iter().map(move |x| (x * frequency).cos()))
+                        })
+                        .collect();
+                    h.extend_from_slice(&input);
                     for (index, (w, b, d)) in layers.iter().enumerate() {
                         if config.skip_layer == Some(index) {
                             h.extend_from_slice(&input);
@@ -1393,7 +1516,11 @@ mod tests {
                         h = next;
                     }
                     let g = got[s * points + p];
-                    assert!((g - h[0]).abs() < 1e-4, "{style:?}: {g} vs {}", h[0]);
+                    assert!(
+                        (g - h[0]).abs() < 1e-4,
+                        "{style:?}, {octaves} octaves: {g} vs {}",
+                        h[0]
+                    );
                 }
             }
         }

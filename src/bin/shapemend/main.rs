@@ -262,6 +262,14 @@ enum Command {
         /// Train only the complete-shape network (the DeepSDF-style baseline of `eval`).
         #[arg(long)]
         no_break: bool,
+        /// Octaves of the Fourier encoding of the point that the complete network's first layer
+        /// reads (sin and cos of 2^k·π·x for k below N; 0: the raw point only). Default: the
+        /// preset's.
+        #[arg(long)]
+        fourier_octaves: Option<usize>,
+        /// The same for the break network. Default: the preset's.
+        #[arg(long)]
+        break_fourier_octaves: Option<usize>,
         /// Adam learning rate of the networks at epoch 1 (reference 5e-4).
         #[arg(long, default_value_t = TrainRecipe::SHIPPED.network_lr)]
         network_lr: f64,
@@ -677,6 +685,8 @@ fn run(command: Command) -> CliResult {
             resume,
             keep_last,
             no_break,
+            fourier_octaves,
+            break_fourier_octaves,
             network_lr,
             code_lr,
             threads,
@@ -751,7 +761,11 @@ fn run(command: Command) -> CliResult {
             train(
                 &data,
                 &preset,
-                no_break,
+                Architecture {
+                    no_break,
+                    fourier_octaves,
+                    break_fourier_octaves,
+                },
                 &config,
                 resume,
                 &device,
@@ -1250,6 +1264,16 @@ fn preset_by_name(name: &str) -> Result<ShapeDecoderConfig, String> {
     })
 }
 
+/// How `train` departs from its preset's architecture.
+struct Architecture {
+    /// Train f alone (the DeepSDF-style baseline).
+    no_break: bool,
+    /// Octaves of f's Fourier encoding, replacing the preset's.
+    fourier_octaves: Option<usize>,
+    /// Octaves of g's Fourier encoding, replacing the preset's.
+    break_fourier_octaves: Option<usize>,
+}
+
 /// What to generate for training.
 struct TrainData {
     /// The model's class name.
@@ -1448,19 +1472,28 @@ fn make_shapes(
 fn train(
     data: &TrainData,
     preset: &str,
-    no_break: bool,
+    Architecture {
+        no_break,
+        fourier_octaves,
+        break_fourier_octaves,
+    }: Architecture,
     config: &TrainConfig,
     resume: bool,
     device: &Device,
     recommended: RestoreDefaults,
     out: &Path,
 ) -> CliResult {
-    let architecture = preset_by_name(preset)?;
-    let architecture = if no_break {
-        architecture.without_break()
-    } else {
-        architecture
-    };
+    let mut architecture = preset_by_name(preset)?;
+    if no_break {
+        architecture = architecture.without_break();
+    }
+    if let Some(octaves) = fourier_octaves {
+        architecture.complete.fourier_octaves = octaves;
+    }
+    if let (Some(octaves), Some(break_)) = (break_fourier_octaves, &mut architecture.break_) {
+        break_.fourier_octaves = octaves;
+    }
+    architecture.validate()?;
     let mut shapes = match data.procedural {
         Some(class) if data.shapes > 0 => make_shapes(data, class, data.seed, data.shapes, "data")?,
         _ => Vec::new(),

@@ -665,9 +665,7 @@ fn plan_network(
         .enumerate()
         .map(|(index, d)| {
             let receives_input = index == 0 || config.skip_layer == Some(index);
-            let carried = if index == 0 {
-                0
-            } else if receives_input {
+            let carried = if receives_input {
                 d.inputs - input
             } else {
                 d.inputs
@@ -697,6 +695,7 @@ fn plan_network(
     });
     NetworkPlan {
         latent_dim: config.latent_dim,
+        fourier_octaves: config.fourier_octaves,
         hidden: layers,
         output,
         dropout: config.dropout,

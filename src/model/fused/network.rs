@@ -21,7 +21,7 @@ use super::elementwise::{
     Dropout, RowTerm, activation_backward, dot_rows, finish_rows, outer_rows,
 };
 use super::matmul::{MatMut, MatRef, ROW_BLOCK, matmul};
-use crate::model::decoder::LEAKY_SLOPE;
+use crate::model::decoder::{LEAKY_SLOPE, fourier_features};
 
 /// Rows per chunk of the row passes: each chunk's GEMM and elementwise pass run back to back on
 /// one worker while its rows are in cache; 256 gives two threads 16 chunks at the 4096 points of
@@ -67,7 +67,8 @@ pub(super) struct LayerPlan {
     pub inputs: usize,
     pub outputs: usize,
     /// Width of the previous activation within the input: all inputs for a plain layer, the
-    /// inputs before `[z, xyz]` for the skip layer, 0 for layer 0.
+    /// inputs before `[z, xyz]` for the skip layer; for layer 0 the width of the point's Fourier
+    /// encoding (0 without one), which stands where a carried activation would.
     pub carried: usize,
     /// The layer also reads `[z, xyz]` (layer 0 and the skip layer).
     pub receives_input: bool,
@@ -83,6 +84,8 @@ pub(super) struct LayerPlan {
 #[derive(Debug, Clone)]
 pub(super) struct NetworkPlan {
     pub latent_dim: usize,
+    /// Octaves of the Fourier encoding the first layer reads (0: none).
+    pub fourier_octaves: usize,
     pub hidden: Vec<LayerPlan>,
     pub output: LayerPlan,
     pub dropout: f32,
@@ -92,6 +95,15 @@ pub(super) struct NetworkPlan {
 }
 
 impl NetworkPlan {
+    /// The Fourier features of the points `xyz` into `out` (emptied without an encoding).
+    pub fn encode(&self, xyz: &[f32], out: &mut Vec<f32>) {
+        if self.fourier_octaves == 0 {
+            out.clear();
+        } else {
+            fourier_features(self.fourier_octaves, xyz, out);
+        }
+    }
+
     /// The widest hidden layer output.
     pub fn max_width(&self) -> usize {
         self.hidden.iter().map(|l| l.outputs).max().unwrap_or(0)
@@ -166,6 +178,8 @@ pub(super) fn refresh_effective_layer(
 /// What a forward pass keeps for the backward pass.
 #[derive(Debug, Default)]
 pub(super) struct NetworkBuffers {
+    /// The points' Fourier features, `[rows, layer 0's carried]` (empty without an encoding).
+    pub features: Vec<f32>,
     /// Output of every hidden layer after activation and dropout, `[rows, outputs]`.
     pub activations: Vec<Vec<f32>>,
     /// Dropout keep flags per hidden layer (empty when dropout was off).
@@ -228,6 +242,7 @@ pub(super) const INFERENCE_BLOCK: usize = 256;
 /// One worker's activation buffers in [`forward_logits`].
 #[derive(Default)]
 struct BlockBuffers {
+    features: Vec<f32>,
     current: Vec<f32>,
     next: Vec<f32>,
 }
@@ -278,16 +293,22 @@ pub(super) fn forward_logits(
             BlockBuffers::default,
             |buffers, (block_logits, block_xyz)| {
                 let rows = block_logits.len();
-                let BlockBuffers { current, next } = buffers;
+                let BlockBuffers {
+                    features,
+                    current,
+                    next,
+                } = buffers;
+                plan.encode(block_xyz, features);
                 for (index, layer) in plan.hidden.iter().enumerate() {
                     let out = layer.outputs;
                     let weight = &effective[index].weight;
                     next.clear();
                     next.resize(rows * out, 0.0);
                     if layer.carried > 0 {
+                        let previous = if index == 0 { &*features } else { &*current };
                         matmul(
                             MatMut::row_major(next, rows, out),
-                            MatRef::row_major(current, rows, layer.carried),
+                            MatRef::row_major(previous, rows, layer.carried),
                             MatRef::row_major(weight, layer.inputs, out).rows(0, layer.carried),
                             false,
                             1,
@@ -340,6 +361,7 @@ pub(super) fn forward(
     buffers.dropout_active = dropout_on;
     let keep_scale = 1.0 / (1.0 - plan.dropout);
     let ld = plan.latent_dim;
+    plan.encode(input.xyz, &mut buffers.features);
 
     for (index, layer) in plan.hidden.iter().enumerate() {
         let out = layer.outputs;
@@ -374,6 +396,7 @@ pub(super) fn forward(
     buffers.logits.resize(rows, 0.0);
 
     let NetworkBuffers {
+        features,
         activations,
         masks,
         shape_terms,
@@ -381,6 +404,7 @@ pub(super) fn forward(
         logits,
         ..
     } = buffers;
+    let features = &features[..];
     let mut chunk_activations: Vec<Vec<&mut [f32]>> = input
         .chunks
         .iter()
@@ -409,9 +433,14 @@ pub(super) fn forward(
                 let h_rows = &mut *rest[0];
                 let carried = layer.carried;
                 if carried > 0 {
+                    let previous = if index == 0 {
+                        &features[chunk.start * carried..(chunk.start + chunk.len) * carried]
+                    } else {
+                        &*done[index - 1]
+                    };
                     matmul(
                         MatMut::row_major(h_rows, chunk.len, out),
-                        MatRef::row_major(&*done[index - 1], chunk.len, carried),
+                        MatRef::row_major(previous, chunk.len, carried),
                         MatRef::row_major(weight, layer.inputs, out).rows(0, carried),
                         false,
                         1,
@@ -661,7 +690,11 @@ pub(super) fn backward(
                     if let Some(part) = weights_part.as_deref_mut() {
                         let at = offsets[index];
                         if carried > 0 {
-                            let previous = &buffers.activations[index - 1];
+                            let previous = if index == 0 {
+                                &buffers.features
+                            } else {
+                                &buffers.activations[index - 1]
+                            };
                             matmul(
                                 MatMut::row_major(&mut part[at..at + carried * out], carried, out),
                                 MatRef::row_major(

@@ -13,7 +13,8 @@ use crate::model::loss::{
 };
 
 /// The configurations every comparison runs on: the `tiny` preset and a small random layout of
-/// each skip style (one with the output LeakyReLU, one without weight norm).
+/// each skip style (one with the output LeakyReLU and a Fourier-encoded f, one without weight
+/// norm and with a Fourier-encoded g).
 fn configs() -> Vec<(&'static str, ShapeDecoderConfig)> {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let mut random = |style: SkipStyle| {
@@ -28,13 +29,15 @@ fn configs() -> Vec<(&'static str, ShapeDecoderConfig)> {
             .with_dropout(0.15);
         (complete, break_)
     };
-    let (complete, mut break_) = random(SkipStyle::Replace);
+    let (mut complete, mut break_) = random(SkipStyle::Replace);
     break_.leaky_output = true;
+    complete.fourier_octaves = 2;
     let replace = ShapeDecoderConfig {
         complete,
         break_: Some(break_),
     };
-    let (mut complete, break_) = random(SkipStyle::Concat);
+    let (mut complete, mut break_) = random(SkipStyle::Concat);
+    break_.fourier_octaves = 3;
     complete.weight_norm = false;
     complete.leaky_output = true;
     let concat = ShapeDecoderConfig {

@@ -135,6 +135,11 @@ fn torch_network_line(config: &ShapeDecoderConfig) -> Result<String, BenchError>
         .break_
         .as_ref()
         .ok_or_else(|| BenchError::Torch("the reference has a break network".into()))?;
+    if config.complete.fourier_octaves > 0 || break_.fourier_octaves > 0 {
+        return Err(BenchError::Torch(
+            "the reference reads the raw point, not a Fourier encoding".into(),
+        ));
+    }
     if break_.width != config.complete.width {
         return Err(BenchError::Torch(
             "the reference uses one width for f and g".into(),
@@ -928,6 +933,8 @@ mod tests {
             torch_network_line(&paper).unwrap(),
             "f, g = Net(zc, width, 8, 4, 0.2), Net(zb, width, 5, None, 0.2)"
         );
+        // The reference has no Fourier encoding: no torch figures rather than wrong ones.
+        assert!(torch_network_line(&paper.clone().with_fourier_octaves(4)).is_err());
         // The reference concatenates the latents to every point; the crate does not.
         let (ours, torch) = macs_per_point(&paper);
         assert!(torch > ours);
