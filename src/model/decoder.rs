@@ -47,18 +47,19 @@ pub const MAX_HIDDEN_LAYERS: usize = 1 << 10;
 pub const MAX_FOURIER_OCTAVES: usize = 12;
 
 /// The Fourier features of `octaves` octaves of model-frame points `xyz` (3 floats per point),
-/// appended to `out` (cleared first): per point, for k in 0..octaves, `sin(2^k·π·x)`,
-/// `sin(2^k·π·y)`, `sin(2^k·π·z)` and then the three cosines, `6·octaves` values in all. The
-/// host form of what [`Decoder::forward`] computes with tensor operations; the fused kernel
-/// feeds it to the first layer.
-pub fn fourier_features(octaves: usize, xyz: &[f32], out: &mut Vec<f32>) {
-    out.clear();
-    out.reserve(xyz.len() * 2 * octaves);
-    for point in xyz.chunks_exact(3) {
-        for octave in 0..octaves {
+/// written to `out` (`2·octaves` floats per coordinate): per point, for k in 0..octaves,
+/// `sin(2^k·π·x)`, `sin(2^k·π·y)`, `sin(2^k·π·z)` and then the three cosines, `6·octaves` values
+/// in all. The host form of what [`Decoder::forward`] computes with tensor operations; the fused
+/// kernel feeds it to the first layer.
+pub fn fourier_features(octaves: usize, xyz: &[f32], out: &mut [f32]) {
+    debug_assert_eq!(out.len(), xyz.len() * 2 * octaves);
+    for (point, features) in xyz.chunks_exact(3).zip(out.chunks_exact_mut(6 * octaves)) {
+        for (octave, pair) in features.chunks_exact_mut(6).enumerate() {
             let frequency = fourier_frequency(octave);
-            out.extend(point.iter().map(|x| (x * frequency).sin()));
-            out.extend(point.iter().map(|x| (x * frequency).cos()));
+            let (sines, cosines) = pair.split_at_mut(3);
+            for ((x, sin), cos) in point.iter().zip(sines).zip(cosines) {
+                (*sin, *cos) = (x * frequency).sin_cos();
+            }
         }
     }
 }
@@ -1336,9 +1337,8 @@ mod tests {
         assert_eq!(back, plain);
         let json = serde_json::to_string(&encoded).unwrap();
         assert!(json.contains("\"fourier_octaves\":6"), "{json}");
-        let mut features = Vec::new();
+        let mut features = vec![0.0; 12];
         fourier_features(2, &[0.25, -0.5, 0.0], &mut features);
-        assert_eq!(features.len(), 12);
         let close = |a: f32, b: f32| (a - b).abs() < 1e-6;
         assert!(close(features[0], (0.25 * std::f32::consts::PI).sin()));
         assert!(close(features[4], (-0.5 * std::f32::consts::PI).cos()));

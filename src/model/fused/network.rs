@@ -28,6 +28,10 @@ use crate::model::decoder::{LEAKY_SLOPE, fourier_features};
 /// a restore step (128 was no faster in `shapemend bench decoder`, README.md, Performance).
 pub(super) const ROW_CHUNK: usize = 256;
 
+/// Points per block of the Fourier encoding: enough sines per task to outweigh rayon's
+/// scheduling, and 16 tasks for a 64k-point training step.
+const ENCODE_BLOCK: usize = 4096;
+
 /// Dropout masks are drawn in chunks of this many values, each from its own ChaCha stream: the
 /// same scheme and size as the burn path (`model::decoder`), so both draw identical masks from
 /// the same generator state.
@@ -95,13 +99,21 @@ pub(super) struct NetworkPlan {
 }
 
 impl NetworkPlan {
-    /// The Fourier features of the points `xyz` into `out` (emptied without an encoding).
+    /// The Fourier features of the points `xyz` into `out` (emptied without an encoding), in
+    /// blocks of points across the rayon pool: each feature is a function of its point alone,
+    /// so the result is the same for any number of threads.
     pub fn encode(&self, xyz: &[f32], out: &mut Vec<f32>) {
-        if self.fourier_octaves == 0 {
-            out.clear();
-        } else {
-            fourier_features(self.fourier_octaves, xyz, out);
+        let per_point = 6 * self.fourier_octaves;
+        out.clear();
+        out.resize(xyz.len() / 3 * per_point, 0.0);
+        if per_point == 0 {
+            return;
         }
+        out.par_chunks_mut(ENCODE_BLOCK * per_point)
+            .zip(xyz.par_chunks(ENCODE_BLOCK * 3))
+            .for_each(|(features, points)| {
+                fourier_features(self.fourier_octaves, points, features)
+            });
     }
 
     /// The widest hidden layer output.
