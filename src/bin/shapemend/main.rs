@@ -71,6 +71,11 @@ enum BenchCommand {
         /// Worker threads.
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        /// Octaves of a Fourier encoding of the point in both networks' first layer (`train
+        /// --fourier-octaves`; 0, the presets': none). No PyTorch figures with an encoding (the
+        /// reference script reads the raw point); `torch_note` says so.
+        #[arg(long, default_value_t = 0)]
+        fourier_octaves: usize,
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
@@ -997,10 +1002,12 @@ fn run(command: Command) -> CliResult {
                     steps,
                     rounds,
                     threads,
+                    fourier_octaves,
                     json,
                 },
         } => {
-            let architecture = preset_by_name(&preset)?;
+            let architecture = preset_by_name(&preset)?.with_fourier_octaves(fourier_octaves);
+            architecture.validate()?;
             let options = DecoderBenchOptions {
                 points,
                 steps,

@@ -167,6 +167,7 @@ pub fn torch_decoder_step(
     steps: usize,
     threads: usize,
 ) -> Result<TorchStep, BenchError> {
+    let network_line = torch_network_line(config)?;
     let source = std::fs::read_to_string(&runner.script)
         .map_err(|e| BenchError::Torch(format!("{}: {e}", runner.script.display())))?;
     if !source.contains(TORCH_NETWORK_LINE) {
@@ -174,7 +175,7 @@ pub fn torch_decoder_step(
             "the script's network line changed; cannot set the layout".into(),
         ));
     }
-    let source = source.replace(TORCH_NETWORK_LINE, &torch_network_line(config)?);
+    let source = source.replace(TORCH_NETWORK_LINE, &network_line);
     let args = [
         mode.name().to_string(),
         config.complete.width.to_string(),
@@ -913,6 +914,34 @@ mod tests {
             let share = result.share_of_peak(mode).unwrap();
             assert!(share > 0.0 && share < 1.5, "{mode:?}: {share}");
         }
+    }
+
+    #[test]
+    fn an_encoded_network_is_measured_without_torch_figures() {
+        let options = DecoderBenchOptions {
+            points: 64,
+            steps: 1,
+            warmup: 0,
+            rounds: 1,
+            threads: 1,
+            burn: true,
+            // Never started: the encoding is refused before the script is read.
+            torch: Some(TorchRunner {
+                python: PathBuf::from("/nonexistent/python"),
+                script: PathBuf::from("/nonexistent/script.py"),
+            }),
+            seed: 1,
+            peak: false,
+        };
+        let plain = ShapeDecoderConfig::tiny();
+        let encoded = plain.clone().with_fourier_octaves(2);
+        let result = bench_decoder(&encoded, &options).unwrap();
+        assert!(result.train_points_per_s > 0.0 && result.burn.is_some());
+        assert!(result.torch.is_none());
+        let note = result.torch_note.unwrap();
+        assert!(note.contains("Fourier"), "{note}");
+        // The first layers' extra inputs are counted work.
+        assert!(result.macs_per_point > plain.multiply_adds_per_point());
     }
 
     #[test]
