@@ -64,6 +64,23 @@ pub fn fourier_features(octaves: usize, xyz: &[f32], out: &mut [f32]) {
     }
 }
 
+/// The weights of the octaves of an encoding opened to `progress` of its `octaves` (coarse to
+/// fine, as BARF anneals its encoding): octave k weighs `(1 − cos(π·c))/2` with `c =
+/// clamp(progress·octaves − k, 0, 1)`, so the coarsest octave opens first and every octave is
+/// fully open at progress 1. Empty at progress ≥ 1 (or without octaves): nothing to weigh.
+pub fn fourier_octave_weights(octaves: usize, progress: f32) -> Vec<f32> {
+    if octaves == 0 || progress >= 1.0 {
+        return Vec::new();
+    }
+    let opened = progress.max(0.0) * octaves as f32;
+    (0..octaves)
+        .map(|octave| {
+            let c = (opened - octave as f32).clamp(0.0, 1.0);
+            0.5 * (1.0 - (std::f32::consts::PI * c).cos())
+        })
+        .collect()
+}
+
 /// The angular frequency `2^octave·π` of a Fourier octave.
 fn fourier_frequency(octave: usize) -> f32 {
     std::f32::consts::PI * (1u32 << octave) as f32
@@ -489,6 +506,12 @@ impl ShapeDecoderConfig {
             break_.fourier_octaves = octaves;
         }
         self
+    }
+
+    /// Whether either network reads a Fourier encoding of the point.
+    pub fn is_fourier_encoded(&self) -> bool {
+        self.complete.fourier_octaves > 0
+            || self.break_.as_ref().is_some_and(|g| g.fourier_octaves > 0)
     }
 
     /// Checks the sizes of both networks (see [`DecoderConfig::check_size`]).
@@ -1337,6 +1360,13 @@ mod tests {
         assert_eq!(back, plain);
         let json = serde_json::to_string(&encoded).unwrap();
         assert!(json.contains("\"fourier_octaves\":6"), "{json}");
+        assert!(fourier_octave_weights(4, 1.0).is_empty());
+        assert!(fourier_octave_weights(0, 0.5).is_empty());
+        assert_eq!(fourier_octave_weights(2, 0.0), vec![0.0, 0.0]);
+        assert_eq!(fourier_octave_weights(2, f32::NAN), vec![0.0, 0.0]);
+        let quarter = fourier_octave_weights(4, 0.375);
+        assert_eq!((quarter[0], quarter[2], quarter[3]), (1.0, 0.0, 0.0));
+        assert!((quarter[1] - 0.5).abs() < 1e-6);
         let mut features = vec![0.0; 12];
         fourier_features(2, &[0.25, -0.5, 0.0], &mut features);
         let close = |a: f32, b: f32| (a - b).abs() < 1e-6;

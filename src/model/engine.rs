@@ -69,6 +69,9 @@ pub enum EngineError {
     /// Saved optimizer states do not fit the engine.
     #[error("optimizer states: {0}")]
     OptimizerStates(String),
+    /// The kernel stepping the engine cannot do what was asked.
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 /// Networks, codes and optimizer states on the kernel that steps them.
@@ -291,6 +294,28 @@ impl Engine {
         match &self.kernel {
             KernelState::Burn(state) => state.networks.config(),
             KernelState::Fused(state) => state.pair.config().clone(),
+        }
+    }
+
+    /// Opens the networks' Fourier encodings to `progress` ∈ [0, 1] of their octaves for the
+    /// steps that follow (training coarse to fine; the fused kernel only). Networks read back
+    /// from the engine ([`Engine::decoder`]) always read their whole encoding.
+    pub fn set_fourier_progress(&mut self, progress: f32) -> Result<(), EngineError> {
+        match &mut self.kernel {
+            KernelState::Fused(state) => {
+                state.pair.set_fourier_progress(progress);
+                Ok(())
+            }
+            KernelState::Burn(state) => {
+                if state.networks.config().is_fourier_encoded() && progress < 1.0 {
+                    Err(EngineError::Unsupported(
+                        "opening a Fourier encoding coarse to fine needs the fused CPU kernel"
+                            .into(),
+                    ))
+                } else {
+                    Ok(())
+                }
+            }
         }
     }
 

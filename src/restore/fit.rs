@@ -47,7 +47,9 @@ impl From<EngineError> for OptimiseError {
     fn from(error: EngineError) -> Self {
         match error {
             EngineError::Fused(error) => error.into(),
-            EngineError::OptimizerStates(message) => Self::InvalidConfig(message),
+            EngineError::OptimizerStates(message) | EngineError::Unsupported(message) => {
+                Self::InvalidConfig(message)
+            }
         }
     }
 }

@@ -119,6 +119,11 @@ pub struct TrainConfig {
     /// used): for long schedules whose validation is too coarse to rank the late epochs.
     #[serde(default)]
     pub keep_last: bool,
+    /// Epochs over which the networks' Fourier encodings open, coarse to fine
+    /// ([`crate::model::decoder::fourier_octave_weights`], progress growing linearly with the
+    /// steps); 0: every octave at full weight from the start. Fused kernel only.
+    #[serde(default)]
+    pub fourier_warmup_epochs: usize,
 }
 
 impl Default for TrainConfig {
@@ -138,6 +143,7 @@ impl Default for TrainConfig {
             validate_every: 0,
             kernel: Kernel::Auto,
             keep_last: false,
+            fourier_warmup_epochs: 0,
         }
     }
 }
@@ -289,6 +295,7 @@ impl From<EngineError> for TrainError {
             EngineError::OptimizerStates(message) => {
                 TrainError::Checkpoint(ModelFileError::Incompatible(message))
             }
+            EngineError::Unsupported(message) => TrainError::InvalidConfig(message),
         }
     }
 }
@@ -368,6 +375,11 @@ fn run(
 ) -> Result<TrainOutcome, TrainError> {
     let started = Instant::now();
     let model = state.engine.config();
+    if config.fourier_warmup_epochs > 0 && !model.is_fourier_encoded() {
+        return Err(TrainError::InvalidConfig(
+            "a Fourier warm-up needs a network with a Fourier encoding".into(),
+        ));
+    }
     let with_break = model.break_.is_some();
     let segment = config.points_per_shape / 4;
     let steps_per_epoch = shapes.len().div_ceil(config.shapes_per_batch);
@@ -389,6 +401,12 @@ fn run(
             if hooks.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
                 cancelled = true;
                 break 'epochs;
+            }
+            if config.fourier_warmup_epochs > 0 {
+                let done = (epoch - 1) as f32 + step as f32 / steps_per_epoch as f32;
+                state
+                    .engine
+                    .set_fourier_progress(done / config.fourier_warmup_epochs as f32)?;
             }
             let drawn = draw_batch(samplers, batch, segment, with_break, &mut rng);
             let [complete, fractured, restoration, break_] = &drawn.targets;
@@ -758,6 +776,55 @@ mod tests {
             TrainHooks::default(),
         );
         assert!(matches!(mismatched, Err(TrainError::InvalidData(_))));
+    }
+
+    #[test]
+    fn a_fourier_warm_up_opens_the_encoding_and_resumes_exactly() {
+        let shapes = sphere_shapes();
+        let encoded = ShapeDecoderConfig::tiny().with_fourier_octaves(2);
+        let device = Device::flex();
+        let warm = |epochs: usize| TrainConfig {
+            fourier_warmup_epochs: 3,
+            ..tiny_config(epochs)
+        };
+        let run = |model: &ShapeDecoderConfig, config: &TrainConfig| {
+            train(&shapes, model, config, &device, TrainHooks::default())
+        };
+        let straight = run(&encoded, &warm(4)).unwrap();
+        let open = run(&encoded, &tiny_config(4)).unwrap();
+        assert_ne!(
+            straight.decoder.named_tensors(),
+            open.decoder.named_tensors()
+        );
+        // Interrupted inside the warm-up, the resumed run opens the encoding where it stopped.
+        let path = std::env::temp_dir().join(format!("shapemend-warm-{}.ckpt", std::process::id()));
+        let interrupted = TrainConfig {
+            checkpoint_every: 2,
+            checkpoint_path: Some(path.clone()),
+            ..warm(2)
+        };
+        run(&encoded, &interrupted).unwrap();
+        let resumed = resume(&path, &shapes, &warm(4), &device, TrainHooks::default()).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        for (a, b) in straight
+            .decoder
+            .named_tensors()
+            .iter()
+            .zip(&resumed.decoder.named_tensors())
+        {
+            for (x, y) in a.values.iter().zip(&b.values) {
+                assert!((x - y).abs() <= 1e-6 * x.abs().max(1.0), "{}", a.name);
+            }
+        }
+        // Nothing to open without an encoding; burn's path cannot open one.
+        let plain = run(&ShapeDecoderConfig::tiny(), &warm(1));
+        assert!(matches!(plain, Err(TrainError::InvalidConfig(m)) if m.contains("Fourier")));
+        let burn = TrainConfig {
+            kernel: Kernel::Burn,
+            ..warm(1)
+        };
+        let refused = run(&encoded, &burn);
+        assert!(matches!(refused, Err(TrainError::InvalidConfig(m)) if m.contains("fused")));
     }
 
     #[test]

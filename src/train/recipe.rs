@@ -73,6 +73,7 @@ impl TrainRecipe {
             },
             kernel,
             keep_last: false,
+            fourier_warmup_epochs: 0,
         }
     }
 }

@@ -275,6 +275,10 @@ enum Command {
         /// The same for the break network. Default: the preset's.
         #[arg(long)]
         break_fourier_octaves: Option<usize>,
+        /// Open the Fourier encodings coarse to fine over this many epochs (octave by octave,
+        /// from the coarsest; 0: all octaves from the start).
+        #[arg(long, default_value_t = 0)]
+        fourier_warmup: usize,
         /// Adam learning rate of the networks at epoch 1 (reference 5e-4).
         #[arg(long, default_value_t = TrainRecipe::SHIPPED.network_lr)]
         network_lr: f64,
@@ -692,6 +696,7 @@ fn run(command: Command) -> CliResult {
             no_break,
             fourier_octaves,
             break_fourier_octaves,
+            fourier_warmup,
             network_lr,
             code_lr,
             threads,
@@ -759,6 +764,7 @@ fn run(command: Command) -> CliResult {
                 checkpoint_path: checkpoint,
                 kernel,
                 keep_last,
+                fourier_warmup_epochs: fourier_warmup,
             };
             if resume && config.checkpoint_path.is_none() {
                 return Err("--resume needs --checkpoint".into());

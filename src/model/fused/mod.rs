@@ -45,7 +45,7 @@ pub use objective::{LossReport, Objective};
 
 use crate::model::decoder::{
     DecoderConfig, DecoderError, Latents, NamedTensor, OCCUPANCY_BATCH, Part, ShapeDecoder,
-    ShapeDecoderConfig,
+    ShapeDecoderConfig, fourier_octave_weights,
 };
 use network::{
     BackwardScratch, EffectiveLayer, GradientTargets, LayerPlan, NetworkBuffers, NetworkPlan,
@@ -336,6 +336,15 @@ impl FusedDecoderPair {
     pub fn update_params(&mut self, update: impl FnOnce(&mut [f32])) {
         update(&mut self.params);
         self.refresh();
+    }
+
+    /// Opens each network's Fourier encoding to `progress` ∈ [0, 1] of its octaves for the
+    /// passes that follow ([`fourier_octave_weights`]: training coarse to fine); at 1, the state
+    /// of every pair built from a model, both networks read the encoding the model describes.
+    pub fn set_fourier_progress(&mut self, progress: f32) {
+        for plan in &mut self.plans {
+            plan.octave_weights = fourier_octave_weights(plan.fourier_octaves, progress);
+        }
     }
 
     /// One Adam step of all parameters by `grads` (one per parameter) at rate `lr`.
@@ -696,6 +705,7 @@ fn plan_network(
     NetworkPlan {
         latent_dim: config.latent_dim,
         fourier_octaves: config.fourier_octaves,
+        octave_weights: Vec::new(),
         hidden: layers,
         output,
         dropout: config.dropout,

@@ -90,6 +90,9 @@ pub(super) struct NetworkPlan {
     pub latent_dim: usize,
     /// Octaves of the Fourier encoding the first layer reads (0: none).
     pub fourier_octaves: usize,
+    /// Weights of those octaves while training opens the encoding coarse to fine
+    /// ([`fourier_octave_weights`]); empty: every octave at full weight, as the model describes.
+    pub octave_weights: Vec<f32>,
     pub hidden: Vec<LayerPlan>,
     pub output: LayerPlan,
     pub dropout: f32,
@@ -112,7 +115,15 @@ impl NetworkPlan {
         out.par_chunks_mut(ENCODE_BLOCK * per_point)
             .zip(xyz.par_chunks(ENCODE_BLOCK * 3))
             .for_each(|(features, points)| {
-                fourier_features(self.fourier_octaves, points, features)
+                fourier_features(self.fourier_octaves, points, features);
+                if !self.octave_weights.is_empty() {
+                    for point in features.chunks_exact_mut(per_point) {
+                        for (octave, weight) in point.chunks_exact_mut(6).zip(&self.octave_weights)
+                        {
+                            octave.iter_mut().for_each(|v| *v *= weight);
+                        }
+                    }
+                }
             });
     }
 

@@ -924,3 +924,69 @@ fn forward_blocks_against_the_whole_batch_forward() {
         );
     });
 }
+
+#[test]
+fn a_partly_opened_encoding_is_its_first_layer_rows_scaled() {
+    // Without weight norm, feeding octave k's features at weight w_k is the same network as
+    // scaling the first layer's rows of octave k by w_k: the logits agree, and the gradient of
+    // each such row is w_k times the scaled network's (zero for a closed octave).
+    let mut complete = DecoderConfig::plain(6, 20, 3).with_fourier_octaves(3);
+    complete.weight_norm = false;
+    let config = ShapeDecoderConfig {
+        complete,
+        break_: Some(DecoderConfig::plain(4, 12, 3)),
+    };
+    let model = burn_model(&config, 5);
+    let mut opened = FusedDecoderPair::from_decoder(&model).unwrap();
+    let full = opened.clone();
+    opened.set_fourier_progress(0.5);
+    let weights = fourier_octave_weights(3, 0.5);
+    assert_eq!(weights, vec![1.0, 0.5, 0.0]);
+    let layer = opened.plans[0].hidden[0].clone();
+    let mut scaled = full.clone();
+    scaled.update_params(|params| {
+        for row in 0..18 {
+            let at = layer.weight + row * layer.outputs;
+            for value in &mut params[at..at + layer.outputs] {
+                *value *= weights[row / 6];
+            }
+        }
+    });
+    let inputs = inputs(&config, 2, 40, 3);
+    let objective = objective(Mode::Train, &inputs);
+    let run = |pair: &FusedDecoderPair| {
+        let mut workspace = FusedWorkspace::new(1);
+        let report = pair
+            .loss_and_gradients(
+                &mut workspace,
+                &inputs.batch(),
+                &objective,
+                GradientScope::All,
+                None,
+            )
+            .unwrap();
+        let (c, b) = workspace.logits();
+        let logits = [c, b].concat();
+        (report.total, logits, workspace.gradients().params.clone())
+    };
+    let (loss, logits, grads) = run(&opened);
+    let (scaled_loss, scaled_logits, scaled_grads) = run(&scaled);
+    assert!((loss - scaled_loss).abs() <= 1e-5 * loss.abs().max(1.0));
+    assert_close("logits", &logits, &scaled_logits, 1e-5);
+    let mut expected = scaled_grads.clone();
+    for row in 0..18 {
+        let at = layer.weight + row * layer.outputs;
+        for value in &mut expected[at..at + layer.outputs] {
+            *value *= weights[row / 6];
+        }
+    }
+    assert_close("gradients", &grads, &expected, 1e-4);
+    // Opened all the way, the pair is the model again, bit for bit.
+    let (_, full_logits, full_grads) = run(&full);
+    opened.set_fourier_progress(1.0);
+    let (_, reopened_logits, reopened_grads) = run(&opened);
+    assert_eq!((full_logits, full_grads), (reopened_logits, reopened_grads));
+    // A closed encoding differs from the open one.
+    opened.set_fourier_progress(0.0);
+    assert_ne!(run(&opened).1, run(&full).1);
+}

@@ -135,7 +135,7 @@ fn torch_network_line(config: &ShapeDecoderConfig) -> Result<String, BenchError>
         .break_
         .as_ref()
         .ok_or_else(|| BenchError::Torch("the reference has a break network".into()))?;
-    if config.complete.fourier_octaves > 0 || break_.fourier_octaves > 0 {
+    if config.is_fourier_encoded() {
         return Err(BenchError::Torch(
             "the reference reads the raw point, not a Fourier encoding".into(),
         ));
