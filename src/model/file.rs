@@ -5,15 +5,17 @@
 //! | bytes | content |
 //! |---|---|
 //! | 8 | magic `SHAPEMND` |
-//! | 4 | format version (u32, [`FORMAT_VERSION`]) |
+//! | 4 | format version (u32: 1, or [`FORMAT_VERSION`] 2 for networks that read a Fourier encoding) |
 //! | 4 | header length H (u32) |
 //! | H | JSON header ([`ModelHeader`]: architecture, class, normalisation, training summary) |
 //! | 4 | tensor count T (u32) |
 //! | T × | tensor: name length (u16), UTF-8 name, rank (u8), dims (u32 each), f32 values |
 //! | 4 | CRC-32 (IEEE) of every byte before it |
 //!
-//! Reading checks the magic (else [`ModelFileError::Format`]), then the version (another version
-//! is [`ModelFileError::Incompatible`], whatever follows), then the checksum, then every length
+//! A file is written in the oldest version that can describe it ([`format_version_for`]), so a
+//! build that predates the Fourier encoding reads every file without one and refuses the others
+//! by their version. Reading checks the magic (else [`ModelFileError::Format`]), then the version
+//! (one this build does not read is [`ModelFileError::Incompatible`], whatever follows), then the checksum, then every length
 //! against the bytes that remain before anything is allocated, the network sizes against
 //! generous limits before anything is computed from them, and finally the tensors' names
 //! and shapes against the architecture in the header (a mismatch is `Incompatible`). Corrupt,
@@ -31,8 +33,21 @@ use crate::geometry::Similarity;
 /// The first eight bytes of every model file.
 pub const MAGIC: [u8; 8] = *b"SHAPEMND";
 
-/// The format this code writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// The newest format this code writes and reads: version 2 adds the networks' Fourier encoding
+/// (`fourier_octaves` in the header's architecture) to version 1.
+pub const FORMAT_VERSION: u32 = 2;
+
+/// The oldest format this code reads.
+pub const OLDEST_FORMAT_VERSION: u32 = 1;
+
+/// The version a model of `architecture` is written in: the oldest that describes it.
+pub fn format_version_for(architecture: &ShapeDecoderConfig) -> u32 {
+    if architecture.is_fourier_encoded() {
+        2
+    } else {
+        1
+    }
+}
 
 /// File name extension of model files.
 pub const MODEL_FILE_EXTENSION: &str = "smm";
@@ -224,9 +239,10 @@ impl ModelFile {
         frame_side: f32,
         training: TrainingSummary,
     ) -> Self {
+        let architecture = decoder.config();
         let header = ModelHeader {
-            format_version: FORMAT_VERSION,
-            architecture: decoder.config(),
+            format_version: format_version_for(&architecture),
+            architecture,
             class_name: class_name.into(),
             normalisation: normalisation_name(frame_side),
             training,
@@ -291,7 +307,7 @@ impl ModelFile {
                     .sum::<usize>(),
         );
         out.extend_from_slice(&MAGIC);
-        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&self.header.format_version.to_le_bytes());
         out.extend_from_slice(&length_u32(header.len(), "header")?.to_le_bytes());
         out.extend_from_slice(&header);
         write_tensor_table(&tensors, &mut out)?;
@@ -461,21 +477,26 @@ pub(crate) fn read_tensor_table(reader: &mut Reader) -> Result<Vec<NamedTensor>,
     Ok(tensors)
 }
 
-/// Checks the frame (magic, version, checksum) of a file with the given magic and returns the
-/// bytes between the version and the checksum.
+/// Checks the frame (magic, version, checksum) of a file with the given magic, whose version
+/// must lie in `versions`, and returns the version and the bytes between it and the checksum.
 pub(crate) fn checked_body<'a>(
     bytes: &'a [u8],
     magic: &[u8; 8],
-    version: u32,
-) -> Result<&'a [u8], ModelFileError> {
+    versions: std::ops::RangeInclusive<u32>,
+) -> Result<(u32, &'a [u8]), ModelFileError> {
     if bytes.len() < 8 || &bytes[..8] != magic {
         return Err(ModelFileError::Format("bad magic".into()));
     }
     let mut reader = Reader::new(&bytes[8..]);
     let found = reader.u32("format version")?;
-    if found != version {
+    if !versions.contains(&found) {
+        let readable = if versions.start() == versions.end() {
+            format!("version {}", versions.start())
+        } else {
+            format!("versions {} to {}", versions.start(), versions.end())
+        };
         return Err(ModelFileError::Incompatible(format!(
-            "format version {found}, this build reads version {version}"
+            "format version {found}, this build reads {readable}"
         )));
     }
     if bytes.len() < 16 {
@@ -490,11 +511,11 @@ pub(crate) fn checked_body<'a>(
             "checksum mismatch (corrupt or truncated)".into(),
         ));
     }
-    Ok(&content[12..])
+    Ok((found, &content[12..]))
 }
 
 fn parse(bytes: &[u8]) -> Result<(ModelHeader, Vec<NamedTensor>), ModelFileError> {
-    let body = checked_body(bytes, &MAGIC, FORMAT_VERSION)?;
+    let (version, body) = checked_body(bytes, &MAGIC, OLDEST_FORMAT_VERSION..=FORMAT_VERSION)?;
     let mut reader = Reader::new(body);
     let header_length = reader.u32("header length")?;
     if header_length > MAX_HEADER_BYTES {
@@ -505,9 +526,9 @@ fn parse(bytes: &[u8]) -> Result<(ModelHeader, Vec<NamedTensor>), ModelFileError
     let header_bytes = reader.take(header_length as usize, "header")?;
     let header: ModelHeader = serde_json::from_slice(header_bytes)
         .map_err(|e| ModelFileError::Format(format!("header is not valid JSON: {e}")))?;
-    if header.format_version != FORMAT_VERSION {
+    if header.format_version != version {
         return Err(ModelFileError::Incompatible(format!(
-            "header declares format version {}, this build reads version {FORMAT_VERSION}",
+            "header declares format version {}, the file is version {version}",
             header.format_version
         )));
     }
@@ -521,6 +542,13 @@ fn parse(bytes: &[u8]) -> Result<(ModelHeader, Vec<NamedTensor>), ModelFileError
         .architecture
         .validate()
         .map_err(|e| ModelFileError::Incompatible(e.to_string()))?;
+    let needed = format_version_for(&header.architecture);
+    if version < needed {
+        return Err(ModelFileError::Incompatible(format!(
+            "a Fourier-encoded architecture needs format version {needed}, the file is version \
+             {version}"
+        )));
+    }
     if header.parameter_count != header.architecture.parameter_count() {
         return Err(ModelFileError::Incompatible(format!(
             "header counts {} parameters, its architecture has {}",
@@ -680,7 +708,7 @@ mod tests {
             Err(ModelFileError::Format(_))
         ));
         let mut other_version = bytes.clone();
-        other_version[8..12].copy_from_slice(&2u32.to_le_bytes());
+        other_version[8..12].copy_from_slice(&(FORMAT_VERSION + 1).to_le_bytes());
         assert!(matches!(
             ModelFile::load_from_bytes(&other_version, &device()),
             Err(ModelFileError::Incompatible(_))
@@ -705,7 +733,7 @@ mod tests {
             let json = serde_json::to_vec(&header).unwrap();
             let mut out = Vec::new();
             out.extend_from_slice(&MAGIC);
-            out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+            out.extend_from_slice(&file.header().format_version.to_le_bytes());
             out.extend_from_slice(&(json.len() as u32).to_le_bytes());
             out.extend_from_slice(&json);
             write_tensor_table(&file.decoder().named_tensors(), &mut out).unwrap();
@@ -764,6 +792,44 @@ mod tests {
                 "{depth}"
             );
         }
+    }
+
+    /// A file is written in the oldest version that describes it: version 1 without a Fourier
+    /// encoding (what builds before the encoding read), 2 with one; a version-1 file that claims
+    /// an encoding is refused, as is a version this build does not know.
+    #[test]
+    fn the_format_version_is_the_oldest_that_describes_the_model() {
+        let plain = model_file(&small_config()).save_to_bytes().unwrap();
+        assert_eq!(plain[8..12], 1u32.to_le_bytes());
+        let encoded_config = small_config().with_fourier_octaves(3);
+        let encoded = model_file(&encoded_config);
+        assert_eq!(encoded.header().format_version, 2);
+        let bytes = encoded.save_to_bytes().unwrap();
+        assert_eq!(bytes[8..12], 2u32.to_le_bytes());
+        let read = ModelFile::load_from_bytes(&bytes, &device()).unwrap();
+        assert_eq!(read.header().architecture, encoded_config);
+        let mut header = encoded.header().clone();
+        header.format_version = 1;
+        let json = serde_json::to_vec(&header).unwrap();
+        let mut old = Vec::new();
+        old.extend_from_slice(&MAGIC);
+        old.extend_from_slice(&1u32.to_le_bytes());
+        old.extend_from_slice(&(json.len() as u32).to_le_bytes());
+        old.extend_from_slice(&json);
+        write_tensor_table(&encoded.decoder().named_tensors(), &mut old).unwrap();
+        old.extend_from_slice(&[0; 4]);
+        reseal(&mut old);
+        assert!(matches!(
+            ModelFile::load_from_bytes(&old, &device()),
+            Err(ModelFileError::Incompatible(m)) if m.contains("Fourier")
+        ));
+        let mut newer = bytes.clone();
+        newer[8..12].copy_from_slice(&3u32.to_le_bytes());
+        reseal(&mut newer);
+        assert!(matches!(
+            ModelFile::load_from_bytes(&newer, &device()),
+            Err(ModelFileError::Incompatible(m)) if m.contains("versions 1 to 2")
+        ));
     }
 
     /// Files recommend restore settings only when told to; those that do keep them through a

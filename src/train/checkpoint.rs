@@ -139,7 +139,11 @@ impl Checkpoint {
 
     pub(super) fn from_bytes(bytes: &[u8]) -> Result<Self, TrainError> {
         let format = |e: String| TrainError::Checkpoint(ModelFileError::Format(e));
-        let body = checked_body(bytes, &CHECKPOINT_MAGIC, CHECKPOINT_VERSION)?;
+        let (_, body) = checked_body(
+            bytes,
+            &CHECKPOINT_MAGIC,
+            CHECKPOINT_VERSION..=CHECKPOINT_VERSION,
+        )?;
         let mut reader = Reader::new(body);
         let header_length = reader.u32("checkpoint header length")?;
         if header_length > MAX_CHECKPOINT_HEADER {
