@@ -47,7 +47,7 @@ pub const MAX_HIDDEN_LAYERS: usize = 1 << 10;
 pub const MAX_FOURIER_OCTAVES: usize = 12;
 
 /// The Fourier features of `octaves` octaves of model-frame points `xyz` (3 floats per point),
-/// written to `out` (`2·octaves` floats per coordinate): per point, for k in 0..octaves,
+/// written to `out` (`6·octaves` floats per point): per point, for k in 0..octaves,
 /// `sin(2^k·π·x)`, `sin(2^k·π·y)`, `sin(2^k·π·z)` and then the three cosines, `6·octaves` values
 /// in all. The host form of what [`Decoder::forward`] computes with tensor operations; the fused
 /// kernel feeds it to the first layer.

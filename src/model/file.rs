@@ -14,12 +14,13 @@
 //!
 //! A file is written in the oldest version that can describe it ([`format_version_for`]), so a
 //! build that predates the Fourier encoding reads every file without one and refuses the others
-//! by their version. Reading checks the magic (else [`ModelFileError::Format`]), then the version
-//! (one this build does not read is [`ModelFileError::Incompatible`], whatever follows), then the checksum, then every length
-//! against the bytes that remain before anything is allocated, the network sizes against
-//! generous limits before anything is computed from them, and finally the tensors' names
-//! and shapes against the architecture in the header (a mismatch is `Incompatible`). Corrupt,
-//! truncated or inconsistent files are `Format` errors; nothing panics.
+//! by their version. Reading checks the magic (else [`ModelFileError::Format`]), then the
+//! version (one this build does not read is [`ModelFileError::Incompatible`], whatever
+//! follows), then the checksum, then every length against the bytes that remain before anything
+//! is allocated, the network sizes against generous limits before anything is computed from
+//! them, and finally the tensors' names and shapes against the architecture in the header (a
+//! mismatch is `Incompatible`). Corrupt, truncated or inconsistent files are `Format` errors;
+//! nothing panics.
 
 use std::path::Path;
 
