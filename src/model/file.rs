@@ -619,6 +619,20 @@ mod tests {
         bytes[n..].copy_from_slice(&checksum.to_le_bytes());
     }
 
+    /// `file`'s weights behind `header` in a frame of format `version`, with a valid checksum.
+    fn framed(version: u32, header: &ModelHeader, file: &ModelFile) -> Vec<u8> {
+        let json = serde_json::to_vec(header).unwrap();
+        let mut out = Vec::new();
+        out.extend_from_slice(&MAGIC);
+        out.extend_from_slice(&version.to_le_bytes());
+        out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+        out.extend_from_slice(&json);
+        write_tensor_table(&file.decoder().named_tensors(), &mut out).unwrap();
+        out.extend_from_slice(&[0; 4]);
+        reseal(&mut out);
+        out
+    }
+
     #[test]
     fn round_trip_gives_identical_outputs() {
         let file = model_file(&ShapeDecoderConfig::tiny());
@@ -731,15 +745,7 @@ mod tests {
         let rewrite = |edit: &dyn Fn(&mut ModelHeader)| {
             let mut header = file.header().clone();
             edit(&mut header);
-            let json = serde_json::to_vec(&header).unwrap();
-            let mut out = Vec::new();
-            out.extend_from_slice(&MAGIC);
-            out.extend_from_slice(&file.header().format_version.to_le_bytes());
-            out.extend_from_slice(&(json.len() as u32).to_le_bytes());
-            out.extend_from_slice(&json);
-            write_tensor_table(&file.decoder().named_tensors(), &mut out).unwrap();
-            out.extend_from_slice(&[0; 4]);
-            reseal(&mut out);
+            let out = framed(file.header().format_version, &header, &file);
             ModelFile::load_from_bytes(&out, &device())
         };
         assert!(rewrite(&|_| {}).is_ok());
@@ -811,15 +817,7 @@ mod tests {
         assert_eq!(read.header().architecture, encoded_config);
         let mut header = encoded.header().clone();
         header.format_version = 1;
-        let json = serde_json::to_vec(&header).unwrap();
-        let mut old = Vec::new();
-        old.extend_from_slice(&MAGIC);
-        old.extend_from_slice(&1u32.to_le_bytes());
-        old.extend_from_slice(&(json.len() as u32).to_le_bytes());
-        old.extend_from_slice(&json);
-        write_tensor_table(&encoded.decoder().named_tensors(), &mut old).unwrap();
-        old.extend_from_slice(&[0; 4]);
-        reseal(&mut old);
+        let old = framed(1, &header, &encoded);
         assert!(matches!(
             ModelFile::load_from_bytes(&old, &device()),
             Err(ModelFileError::Incompatible(m)) if m.contains("Fourier")
